@@ -312,6 +312,10 @@ class Diagnoser:
                             [m, d, cr0], [bm[0], bm[1], cr0 * 0.85], [bd[0], bd[1], cr0 * 1.15],
                             lambda x: Params(x[0], x[1], compression_ratio=x[2]),
                             "compression ratio freed in the fired fit"))
+        # candidates the engine cannot show: no torsion without a second mass (J2 = 0, e.g. a
+        # genset whose generator rotor is lumped into the flywheel), no imbalance with one cylinder
+        out = [s for s in out if not (s.name == "torsional_flexibility" and self.model.j2 <= 0.0)
+               and not (s.name == "cylinder_imbalance" and n < 2)]
         return out
 
     # ---- run ------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ pressure depends on the parameters; weights are uniform in angle.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -107,44 +107,100 @@ class PressureFit:
     tdc_shift_deg: float
     fit: FitResult
     model_pressure_pa: np.ndarray
+    extra: dict = field(default_factory=dict)  # freed extra parameters (soc_deg_atdc, intake_pressure_pa)
 
     def to_json(self) -> dict:
         return {"form_factor": self.form_factor, "duration_deg": self.duration_deg, "cf_heat": self.cf_heat,
-                "offset_pa": self.offset_pa, "tdc_shift_deg": self.tdc_shift_deg,
+                "offset_pa": self.offset_pa, "tdc_shift_deg": self.tdc_shift_deg, **self.extra,
                 "stderr": self.fit.stderrs, "residual_rms_pa": self.fit.residual_rms * 1e5,
                 "iterations": self.fit.iterations, "wall_time_s": self.fit.wall_time_s}
 
 
+#: parameters ``fit_pressure`` can free beside the four of the reference method, with the
+#: half-width of their default box around the start value: the start of combustion (when the
+#: spark timing is not known, e.g. a magneto-ignition engine) and the intake pressure (when
+#: the manifold pressure is not measured: the compression line fixes the trapped mass), the
+#: compression ratio (a check of the declared one; relative half-width).
+EXTRA_PRESSURE_PARAMS = {"soc_deg_atdc": 15.0, "intake_pressure_pa": 0.5, "compression_ratio": 0.15}
+
+
 def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *, tdc_shift_deg: float = 0.0,
                  options: ModelOptions | None = None, start: dict | None = None,
-                 rel_bounds: dict | None = None) -> PressureFit:
-    """Wiebe m, duration, CF_alpha_w and sensor offset from a fired pressure trace."""
+                 rel_bounds: dict | None = None, free: tuple[str, ...] = (),
+                 offset_start: str = "zero") -> PressureFit:
+    """Wiebe m, duration, CF_alpha_w and sensor offset from a fired pressure trace.
+
+    ``free``: further parameters from :data:`EXTRA_PRESSURE_PARAMS` (start of combustion
+    [deg ATDC], box +-15 deg; intake pressure [Pa], box +-50 %; compression ratio, +-15 %), started at ``inputs``' values
+    (SOC: ignition + delay when ``inputs.soc_deg_atdc`` is None). ``offset_start``: "zero"
+    (a pegged or nearly pegged trace) or "median" (an unpegged sensor: start at the median
+    difference between the measured and the start model's pressure, box +-5 bar around it).
+    """
+    bad = [f for f in free if f not in EXTRA_PRESSURE_PARAMS]
+    if bad:
+        raise ValueError(f"fit_pressure cannot free {bad}; choose from {sorted(EXTRA_PRESSURE_PARAMS)}")
+    if offset_start not in ("zero", "median"):
+        raise ValueError(f"offset_start must be 'zero' or 'median', got {offset_start!r}")
     model = CycleModel(cfg, options or ModelOptions(tol_rel=1e-7))
     m0, d0 = fired_start_values(cfg, inputs)
     start = dict(start or {})
-    x0 = np.array([start.get("form_factor", m0), start.get("duration_deg", d0), start.get("cf_heat", 1.0),
-                   start.get("offset_pa", 0.0)])
-    rb = {"form_factor": 0.4, "duration_deg": 0.1, "cf_heat": 0.4, **(rel_bounds or {})}
-    lo = np.array([x0[0] * (1 - rb["form_factor"]), x0[1] * (1 - rb["duration_deg"]), x0[2] * (1 - rb["cf_heat"]),
-                   x0[3] - 5e5])
-    hi = np.array([x0[0] * (1 + rb["form_factor"]), x0[1] * (1 + rb["duration_deg"]), x0[2] * (1 + rb["cf_heat"]),
-                   x0[3] + 5e5])
     ang = np.mod(trace.angle_atdc_deg + tdc_shift_deg, 720.0)
     mask = closed_window(cfg, ang)
     a = ang[mask]
     pm = trace.pressure_pa[mask]
+    off0 = 0.0
+    if offset_start == "median" and "offset_pa" not in start:
+        p_start = model.run(replace(inputs, form_factor=start.get("form_factor", m0),
+                                    duration_deg=start.get("duration_deg", d0))).pressure_pa
+        off0 = float(np.median(pm - model_pressure_at(p_start, a)))
+    names = ["form_factor", "duration_deg", "cf_heat", "offset_pa"]
+    x0 = [start.get("form_factor", m0), start.get("duration_deg", d0), start.get("cf_heat", 1.0),
+          start.get("offset_pa", off0)]
+    rb = {"form_factor": 0.4, "duration_deg": 0.1, "cf_heat": 0.4, **(rel_bounds or {})}
+    lo = [x0[0] * (1 - rb["form_factor"]), x0[1] * (1 - rb["duration_deg"]), x0[2] * (1 - rb["cf_heat"]), x0[3] - 5e5]
+    hi = [x0[0] * (1 + rb["form_factor"]), x0[1] * (1 + rb["duration_deg"]), x0[2] * (1 + rb["cf_heat"]), x0[3] + 5e5]
+    scale = [x0[0], x0[1], x0[2], 1e4]
+    for f in free:
+        if f == "soc_deg_atdc":
+            v = start.get(f, inputs.soc_deg_atdc if inputs.soc_deg_atdc is not None
+                          else -inputs.ignition_deg_btdc + cfg.model.ignition_delay_deg)
+            w = rb.get(f, EXTRA_PRESSURE_PARAMS[f])
+            names.append(f); x0.append(v); lo.append(v - w); hi.append(v + w); scale.append(1.0)
+        elif f == "compression_ratio":
+            v = start.get(f, inputs.compression_ratio or cfg.engine.compression_ratio)
+            w = rb.get(f, EXTRA_PRESSURE_PARAMS[f])
+            names.append(f); x0.append(v); lo.append(max(v * (1 - w), 4.0)); hi.append(min(v * (1 + w), 20.0))
+            scale.append(v)
+        else:  # intake_pressure_pa
+            v = start.get(f, inputs.intake_pressure_pa)
+            w = rb.get(f, EXTRA_PRESSURE_PARAMS[f])
+            names.append(f); x0.append(v); lo.append(max(v * (1 - w), 1.5e4)); hi.append(min(v * (1 + w), 3.9e5))
+            scale.append(v)
+    x0 = np.array(x0)
     n_model = [0]
+
+    def inputs_at(x) -> CycleInputs:
+        kw = {n: float(v) for n, v in zip(names[4:], x[4:])}
+        return replace(inputs, form_factor=x[0], duration_deg=x[1], cf_heat=x[2], **kw)
 
     def pressure(x):
         """The full periodic cycle at x (warm-started): the IVC state depends on the
         parameters through the gas exchange, and holding it fixed biases CF_alpha_w."""
         n_model[0] += 1
-        return model.run(replace(inputs, form_factor=x[0], duration_deg=x[1], cf_heat=x[2])).pressure_pa
+        return model.run(inputs_at(x)).pressure_pa
 
     def residual(x):
-        return (pm - (model_pressure_at(pressure(x), a) + x[3])) / 1e5
+        try:
+            p = pressure(x)
+        except ValueError as e:
+            # a point the model refuses (combustion still running at exhaust valve opening: an
+            # early/slow corner of the box): a large residual, so the solver rejects the step
+            if "exhaust valve opening" not in str(e):
+                raise
+            return np.full(pm.size, 1e3)
+        return (pm - (model_pressure_at(p, a) + x[3])) / 1e5
 
-    r = fit(residual, x0, lo, hi, ["form_factor", "duration_deg", "cf_heat", "offset_pa"],
-            x_scale=[x0[0], x0[1], x0[2], 1e4], count_model=lambda: n_model[0])
+    r = fit(residual, x0, lo, hi, names, x_scale=scale, count_model=lambda: n_model[0])
+    extra = {n: float(v) for n, v in zip(names[4:], r.x[4:])}
     return PressureFit(form_factor=r.x[0], duration_deg=r.x[1], cf_heat=r.x[2], offset_pa=r.x[3],
-                       tdc_shift_deg=tdc_shift_deg, fit=r, model_pressure_pa=pressure(r.x))
+                       tdc_shift_deg=tdc_shift_deg, fit=r, model_pressure_pa=pressure(r.x), extra=extra)
