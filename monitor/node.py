@@ -49,6 +49,18 @@ CAN) the mode is ``default_mode``, or ``cranking`` below ``cranking_max_rpm``, a
 of that detected mode starts a new ``op_id`` (mean-speed jumps within a mode re-seed the
 fit in the worker, see :mod:`monitor.worker`). Block times
 in the results are bench time (the sources' ``log_time``), mapped from the edge timer.
+
+Periodic diagnosis (``NodeOptions.diagnose_every_blocks``, :mod:`monitor.diagnose.online`):
+the acquisition thread keeps references to the latest ``diagnose_max_blocks`` steady fired
+blocks of the current operating point (a new ``op_id`` or a mean-speed jump starts afresh)
+and to those of the session's latest cranking and motored phases. Every
+``diagnose_every_blocks`` new fired blocks it hands a snapshot to a diagnosis thread of its
+own (raised nice value), which runs :func:`monitor.diagnose.engine.diagnose_segments` on
+it and delivers a :class:`~monitor.results.DiagnosisResult` to the sinks
+(``log_diagnosis``). The signal chain and the worker never wait for it; a diagnosis due
+while the previous one runs is skipped (``diagnosis.skipped_busy`` in the summary); an
+exception gives a ``failed`` record and a ``diagnosis_failure`` event. :meth:`Node.close`
+waits for a running diagnosis like for the worker (``drain_timeout_s``).
 """
 from __future__ import annotations
 
@@ -65,7 +77,7 @@ import numpy as np
 
 from .acquisition.events import Problem
 from .engine.config import EngineConfig, default_engine
-from .results import BlockResult
+from .results import BlockResult, DiagnosisResult
 from .signal.chain import AveragedCycle, SignalChain, SignalOptions
 from .signal.types import EdgeBatch, OperatingPoint, PressureCycle
 from .worker import IdentifyOptions, Identifier, SessionMemory, Worker, WorkItem, base_result
@@ -97,7 +109,12 @@ class NodeOptions:
     there (:func:`~monitor.worker.wheel_reference_ripple`); the estimate is frozen when the
     phase ends and corrects every later block. ``speed_trace``: log the raw per-tooth speed to the sinks in batches of
     ``speed_trace_batch`` samples. ``identify``: worker options. ``drain_timeout_s``: how long
-    :meth:`Node.close` waits for the worker to finish the queue.
+    :meth:`Node.close` waits for the worker to finish the queue (and for a running diagnosis).
+    ``diagnose_every_blocks``: run the diagnosis (:mod:`monitor.diagnose.online`) each time the
+    current fired operating point has this many new steady blocks, on its latest
+    ``diagnose_max_blocks`` blocks (plus the session's latest cranking and motored phase);
+    None or 0: off. It runs in a low-priority thread of its own; one due while the previous
+    one still runs is skipped and counted.
     """
 
     cycles_per_block: int = 20
@@ -115,6 +132,8 @@ class NodeOptions:
     speed_trace_batch: int = 4096
     identify: IdentifyOptions = field(default_factory=IdentifyOptions)
     drain_timeout_s: float | None = None
+    diagnose_every_blocks: int | None = 6
+    diagnose_max_blocks: int = 12
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
@@ -152,6 +171,15 @@ class NodeOptions:
         if self.drain_timeout_s is not None and not (isinstance(self.drain_timeout_s, (int, float))
                                                      and self.drain_timeout_s >= 0):
             bad("drain_timeout_s", f"must be None or a number >= 0, got {self.drain_timeout_s!r}")
+        if self.diagnose_every_blocks is not None and (not is_int(self.diagnose_every_blocks)
+                                                       or self.diagnose_every_blocks < 0):
+            bad("diagnose_every_blocks", f"must be None or an integer >= 0, got {self.diagnose_every_blocks!r}")
+        if not is_int(self.diagnose_max_blocks) or self.diagnose_max_blocks < 2:
+            bad("diagnose_max_blocks", f"must be an integer >= 2 (halves A/B), got {self.diagnose_max_blocks!r}")
+
+    @property
+    def diagnosis_on(self) -> bool:
+        return bool(self.diagnose_every_blocks)
 
     def signal_options(self) -> SignalOptions:
         from dataclasses import replace
@@ -170,12 +198,15 @@ class NodeHooks:
     to inject a failure, :class:`~monitor.worker.WorkerKilled` to kill the worker).
     ``before_identify(item)``: worker thread, before each item is identified.
     ``on_result(result)``: worker thread, every result delivered (after the sinks).
+    ``on_diagnosis(result)``: diagnosis thread, every :class:`~monitor.results.DiagnosisResult`
+    delivered (after the sinks).
     """
 
     on_block: Callable[[AveragedCycle, WorkItem], object] | None = None
     on_model_eval: Callable[[], object] | None = None
     before_identify: Callable[[WorkItem], object] | None = None
     on_result: Callable[[BlockResult], object] | None = None
+    on_diagnosis: Callable[[DiagnosisResult], object] | None = None
 
 
 # ------------------------------------------------------------------------------------ queue
@@ -532,6 +563,19 @@ class Node:
         self._bench_first: int | None = None
         self._bench_last: int | None = None
         self.last_summary: dict | None = None
+        # periodic diagnosis (acquisition thread collects, a diagnosis thread runs)
+        from .diagnose.online import DiagnosisRunner
+
+        self.diagnosis = DiagnosisRunner(self._deliver_diagnosis)
+        self._diag_lock = threading.Lock()
+        self._diag_closed = False
+        self._diag_fired: collections.deque = collections.deque(maxlen=self.options.diagnose_max_blocks)
+        self._diag_op_id: int | None = None
+        self._diag_new = 0
+        self._diag_phases: dict[str, tuple[int, OperatingPoint | None, collections.deque]] = {}
+        self._diag_index = 0
+        self.last_diagnosis: DiagnosisResult | None = None
+        self.diagnosis_time = _Latency()
         if cfg is not None:
             self._set_engine(cfg, announce=False)
 
@@ -626,6 +670,7 @@ class Node:
                            f"signal chain restarts ({pending} blocks flushed)")
             self.op_id += 1
         self.cfg = cfg
+        self._diag_reset(all_phases=True)
         self.chain = SignalChain(cfg, self.options.signal_options())
         if self.chain.options.pitch_learning == "gated":
             self.chain.set_learning(False)  # only with a model reference (see _start_wheel_reference)
@@ -725,6 +770,8 @@ class Node:
             return
         for old in self.queue.put(item, on_wait=self.worker.check):
             self._skip(old, "identification fell behind and no queued block could be merged", "skipped_overflow")
+        if self.options.diagnosis_on:
+            self._diag_collect(blk, item)
 
     def _steady(self, blk: AveragedCycle) -> bool:
         from .analysis import STEADY_SPEED_SPREAD, is_steady
@@ -818,6 +865,112 @@ class Node:
             self.tracer.flush()
         return len(blocks)
 
+    # ---- periodic diagnosis (collected in the acquisition thread, run in its own thread)
+    def _diag_reset(self, all_phases: bool = False) -> None:
+        self._diag_fired.clear()
+        self._diag_op_id = None
+        self._diag_new = 0
+        if all_phases:
+            self._diag_phases.clear()
+
+    def _diag_collect(self, blk: AveragedCycle, item: WorkItem) -> None:
+        """Keep a steady block for the diagnosis; start one when enough new fired blocks came."""
+        n_max = self.options.diagnose_max_blocks
+        if item.mode in ("cranking", "motored"):
+            ph = self._diag_phases.get(item.mode)
+            if ph is None or ph[0] != item.op_id:  # a new phase of that mode replaces the old one
+                ph = (item.op_id, item.op, collections.deque(maxlen=n_max))
+                self._diag_phases[item.mode] = ph
+            ph[2].append(blk)
+            return
+        if item.mode != "fired":
+            return
+        if self._diag_fired:
+            # one steady operating point: a new op_id or a mean-speed jump (live, without
+            # operating points from the source) starts the collection afresh
+            ref = statistics.fmean(float(b.mean_speed_rpm) for b, _ in self._diag_fired)
+            if self._diag_op_id != item.op_id or \
+                    abs(float(blk.mean_speed_rpm) / ref - 1.0) > self.options.identify.speed_jump_rel:
+                self._diag_reset()
+        self._diag_op_id = item.op_id
+        self._diag_fired.append((blk, item))
+        self._diag_new += 1
+        if self._diag_new < self.options.diagnose_every_blocks or len(self._diag_fired) < 2:
+            return
+        self._diag_new = 0
+        with self._lock:
+            self.counts["diagnoses_due"] += 1
+        self._diag_submit(item)
+
+    def _diag_submit(self, due: WorkItem) -> None:
+        from .diagnose.online import DiagnosisSnapshot
+
+        if self.diagnosis.busy:
+            with self._lock:
+                self.counts["diagnoses_skipped_busy"] += 1
+            return
+        fired = list(self._diag_fired)
+        phases = {m: (op, list(blocks)) for m, (_, op, blocks) in self._diag_phases.items()}
+        snap = DiagnosisSnapshot(index=self._diag_index, cfg=self.cfg, op_id=due.op_id, fired_op=due.op,
+                                 fired=[b for b, _ in fired], block_indices=[int(b.block_index) for b, _ in fired],
+                                 t_start_ns=int(fired[0][1].t_start_ns), t_end_ns=int(fired[-1][1].t_end_ns),
+                                 cranking=phases.get("cranking", (None, []))[1],
+                                 cranking_op=phases.get("cranking", (None, []))[0],
+                                 motored=phases.get("motored", (None, []))[1],
+                                 motored_op=phases.get("motored", (None, []))[0], t_due=due.t_ready)
+        if self.diagnosis.submit(snap):
+            self._diag_index += 1
+            with self._lock:
+                self.counts["diagnoses_started"] += 1
+        else:  # pragma: no cover - only the acquisition thread submits
+            with self._lock:
+                self.counts["diagnoses_skipped_busy"] += 1
+
+    def _deliver_diagnosis(self, res: DiagnosisResult) -> None:
+        """Diagnosis thread: count, log to the sinks (errors counted), call the hook."""
+        with self._diag_lock:
+            if self._diag_closed:
+                with self._lock:
+                    self.counts["diagnoses_late"] += 1  # the session ended without waiting for it
+                return
+            with self._lock:
+                self.counts[f"diagnoses_{res.status}"] += 1
+                self.last_diagnosis = res
+                self.diagnosis_time.add(res.wall_time_s)
+            if res.status == "failed":
+                self.event("diagnosis_failure", f"diagnosis {res.diagnosis_index} (blocks "
+                           f"{res.block_indices[0]}..{res.block_indices[-1]}): {res.error}", res.t_ns)
+            if self.sink is not None and hasattr(self.sink, "log_diagnosis"):
+                self._sink_call("log_diagnosis", res)
+            if self.hooks.on_diagnosis is not None:
+                try:
+                    self.hooks.on_diagnosis(res)
+                except Exception as exc:  # noqa: BLE001 - a hook must not end the diagnosis thread silently
+                    self._log(f"monitor node: on_diagnosis hook failed ({type(exc).__name__}: {exc})")
+
+    def _diag_close(self, wait_s: float | None) -> None:
+        if not self.diagnosis.wait(wait_s):
+            with self._lock:
+                self.counts["diagnoses_abandoned"] += 1
+            self.event("warning", "the session ended while a diagnosis was running; its result is dropped")
+        with self._diag_lock:
+            self._diag_closed = True
+
+    def _diagnosis_summary(self) -> dict:
+        c = self.counts
+        last = self.last_diagnosis
+        out = {"every_blocks": self.options.diagnose_every_blocks or 0, "max_blocks": self.options.diagnose_max_blocks,
+               "due": c["diagnoses_due"], "started": c["diagnoses_started"], "ok": c["diagnoses_ok"],
+               "failed": c["diagnoses_failed"], "skipped_busy": c["diagnoses_skipped_busy"],
+               "abandoned": c["diagnoses_abandoned"], "late": c["diagnoses_late"],
+               "wall_time": self.diagnosis_time.to_json(), "priority_lowered": self.diagnosis.priority_lowered,
+               "last": None}
+        if last is not None:
+            out["last"] = {"diagnosis_index": last.diagnosis_index, "status": last.status, "verdict": last.verdict,
+                           "t_ns": last.t_ns, "op_id": last.op_id, "blocks_used": last.blocks_used,
+                           "wall_time_s": last.wall_time_s, "error": last.error}
+        return out
+
     # ---- results (worker thread, or acquisition thread for skips)
     def _publish(self, res: BlockResult, item: WorkItem, index: int | None = None) -> None:
         if index is not None:
@@ -892,6 +1045,7 @@ class Node:
                     self._abandoned.append(item)
                     self._skip(item, "session ended while this block was being identified", "skipped_shutdown")
                 break
+        self._diag_close(self.options.drain_timeout_s if drain else abort_wait_s)
         self._closed = True
         summary = self.summary()
         if summary_extra:
@@ -940,7 +1094,7 @@ class Node:
             "problems": {s: c[f"problems_{s}"] for s in ("info", "warning", "error")},
             "wheel": self._wheel_summary(),
             "speed_trace_samples": self.tracer.samples if self.tracer is not None else 0,
-            "sink_errors": self.sink_errors, "chain": chain,
+            "sink_errors": self.sink_errors, "chain": chain, "diagnosis": self._diagnosis_summary(),
             "wall_s": wall, "bench_span_s": span, "realtime_factor": span / wall if wall > 0 else None,
         }
 

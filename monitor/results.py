@@ -1,4 +1,5 @@
-"""Result records that flow from the identification worker to the sinks (rerun, headless log).
+"""Result records that flow from the identification worker (and the node's periodic diagnosis)
+to the sinks (rerun, headless log).
 
 Plain dataclasses with SI names from NOMENCLATURE.md; ``to_row`` gives the flat record
 the headless log writes (one row per block and cylinder), ``to_json`` the nested form.
@@ -91,3 +92,80 @@ class BlockResult:
         d["pressure_meas_pa"] = {str(k): np.asarray(v).tolist() for k, v in self.pressure_meas_pa.items()}
         d["pressure_model_pa"] = {str(k): np.asarray(v).tolist() for k, v in self.pressure_model_pa.items()}
         return d
+
+
+#: Statuses of a :class:`DiagnosisResult`.
+DIAGNOSIS_STATUSES = ("ok", "failed")
+
+#: Keys of each entry of ``DiagnosisResult.findings`` (a subset of ``Finding.to_json()``).
+FINDING_KEYS = ("cause", "score", "accepted", "evidence", "extension", "residual_rms_before_rad_s",
+                "residual_rms_after_rad_s", "parameters_before", "parameters_after")
+
+
+@dataclass
+class DiagnosisResult:
+    """One periodic diagnosis of the node on the latest steady fired blocks of an operating point.
+
+    ``diagnosis_index``: 0, 1, ... in the order the diagnoses were started. ``t_ns``: bench
+    time of the end of the newest block used; ``t_start_ns`` that of the start of the
+    oldest. ``op_id`` / ``operating_point``: the node's operating point (``OperatingPoint.to_json()``,
+    None without one). ``block_indices``: the chain blocks of the fired phase used (oldest
+    first; halves A/B are the even/odd ones); ``cranking_blocks`` / ``motored_blocks``: blocks
+    of the session's latest cranking / motored phase passed along. ``verdict``: the cause
+    named (one of ``monitor.diagnose.engine.CAUSES``), None when it failed. ``findings``:
+    one dict per candidate cause, best score first (keys :data:`FINDING_KEYS`).
+    ``wall_time_s``: the diagnosis itself; ``latency_s``: due (block arrival) -> delivered.
+    ``status`` ``"failed"`` carries ``error`` (exception and where) and no findings.
+    """
+
+    diagnosis_index: int
+    t_start_ns: int
+    t_ns: int
+    op_id: int
+    operating_point: dict | None
+    mean_speed_rpm: float
+    block_indices: list[int]
+    cycles_used: int
+    cranking_blocks: int = 0
+    motored_blocks: int = 0
+    wheel_learned: bool = True
+    status: str = "ok"
+    verdict: str | None = None
+    findings: list[dict] = field(default_factory=list)
+    noise_rad_s: float = float("nan")
+    residual_rms_base_rad_s: float = float("nan")
+    model_evaluations: int = 0
+    wall_time_s: float = 0.0
+    latency_s: float = 0.0
+    error: str | None = None
+
+    @property
+    def blocks_used(self) -> int:
+        return len(self.block_indices)
+
+    def to_json(self) -> dict:
+        """The JSON record of the headless log (``diagnoses.jsonl``), with ``"type": "diagnosis"``."""
+        d = {"type": "diagnosis"}
+        d.update(public_json({k: v for k, v in self.__dict__.items()}))
+        d["blocks_used"] = self.blocks_used
+        return d
+
+    def to_rows(self) -> list[dict]:
+        """Flat rows, one per finding (rank 1 = best score; one row with rank 0 and no finding
+        when there are none), for the Parquet table ``diagnoses.parquet``."""
+        base = {"diagnosis_index": self.diagnosis_index, "t_start_ns": self.t_start_ns, "t_ns": self.t_ns,
+                "op_id": self.op_id, "mean_speed_rpm": self.mean_speed_rpm, "blocks_used": self.blocks_used,
+                "first_block_index": self.block_indices[0] if self.block_indices else None,
+                "last_block_index": self.block_indices[-1] if self.block_indices else None,
+                "cycles_used": self.cycles_used, "cranking_blocks": self.cranking_blocks,
+                "motored_blocks": self.motored_blocks, "wheel_learned": self.wheel_learned, "status": self.status,
+                "verdict": self.verdict, "noise_rad_s": self.noise_rad_s,
+                "residual_rms_base_rad_s": self.residual_rms_base_rad_s, "model_evaluations": self.model_evaluations,
+                "wall_time_s": self.wall_time_s, "latency_s": self.latency_s, "error": self.error}
+        if not self.findings:
+            return [dict(base, finding_rank=0, cause=None, score=None, accepted=None, residual_rms_before_rad_s=None,
+                         residual_rms_after_rad_s=None, evidence=None)]
+        return [dict(base, finding_rank=i + 1, cause=f.get("cause"), score=f.get("score"),
+                     accepted=f.get("accepted"), residual_rms_before_rad_s=f.get("residual_rms_before_rad_s"),
+                     residual_rms_after_rad_s=f.get("residual_rms_after_rad_s"), evidence=f.get("evidence"))
+                for i, f in enumerate(self.findings)]

@@ -42,6 +42,11 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine-steps", type=int, default=1, metavar="N",
                    help="reuse: Gauss-Newton steps with the exact residual after the reuse step (default 1; "
                         "0 is about 4x faster and within about a third of the block noise of a full fit)")
+    p.add_argument("--diagnose-every", type=int, default=6, metavar="N",
+                   help="run the diagnosis each time the fired operating point has N new steady blocks, on its "
+                        "latest --diagnose-max-blocks blocks, in a low-priority thread (default 6; 0 = off)")
+    p.add_argument("--diagnose-max-blocks", type=int, default=12, metavar="N",
+                   help="most fired blocks one periodic diagnosis uses (default 12, at least 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -81,8 +86,13 @@ def node_options(args: argparse.Namespace, overflow: str, **kw):
         raise ValueError(f"--cycles-per-block must be >= 1, got {args.cycles_per_block}")
     if args.queue_blocks < 1:
         raise ValueError(f"--queue-blocks must be >= 1, got {args.queue_blocks}")
+    if args.diagnose_every < 0:
+        raise ValueError(f"--diagnose-every must be >= 0 (0 = off), got {args.diagnose_every}")
+    if args.diagnose_max_blocks < 2:
+        raise ValueError(f"--diagnose-max-blocks must be >= 2, got {args.diagnose_max_blocks}")
     return NodeOptions(cycles_per_block=args.cycles_per_block, queue_blocks=args.queue_blocks, overflow=overflow,
-                       speed_trace=bool(args.speed_trace),
+                       speed_trace=bool(args.speed_trace), diagnose_every_blocks=args.diagnose_every,
+                       diagnose_max_blocks=args.diagnose_max_blocks,
                        identify=IdentifyOptions(strategy=args.strategy, refine_steps=args.refine_steps), **kw)
 
 
@@ -115,11 +125,33 @@ def report(node, summary: dict, out=None) -> None:
     rt = summary.get("realtime_factor")
     print(f"time        {summary['bench_span_s']:.1f} s of bench time in {summary['wall_s']:.1f} s"
           + (f" ({rt:.1f}x real time)" if rt else ""), file=out)
+    dg = summary.get("diagnosis")
+    if dg and dg.get("every_blocks"):
+        print(f"diagnosis   {diagnosis_line(dg)}", file=out)
     pr = summary["problems"]
     if pr["warning"] or pr["error"]:
         print(f"problems    {pr['error']} errors, {pr['warning']} warnings (see the event log)", file=out)
     print("", file=out)
     print(format_table(node.table()), end="", file=out)
+
+
+def diagnosis_line(dg: dict) -> str:
+    """One line on the periodic diagnoses of a run summary (``summary["diagnosis"]``)."""
+    text = (f"every {dg['every_blocks']} fired blocks: {dg['ok'] + dg['failed']} run ({dg['ok']} ok, "
+            f"{dg['failed']} failed), {dg['skipped_busy']} skipped (previous one still running)")
+    if dg.get("abandoned"):
+        text += f", {dg['abandoned']} abandoned at the end"
+    last = dg.get("last")
+    if last is None:
+        return text + "; none finished"
+    wt = dg.get("wall_time") or {}
+    when = f"{last['t_ns'] / 1e9:.1f} s" if last.get("t_ns") is not None else "-"
+    what = f"verdict {last['verdict']}" if last["status"] == "ok" else f"failed ({last['error']})"
+    text += (f"; last: {what} at {when} bench time on {last['blocks_used']} blocks, "
+             f"{last['wall_time_s']:.1f} s wall")
+    if wt.get("count", 0) > 1:
+        text += f" (median {wt['median_s']:.1f} s)"
+    return text
 
 
 def write_summary_json(path: str | None, summary: dict) -> None:

@@ -6,6 +6,8 @@ A sink receives, from the identification worker or the replay driver:
 * ``log_event(kind, text, t_ns)`` - discrete events (warnings, worker failures, operating
   point changes) at bench time ``t_ns``;
 * ``log_speed_trace(t_ns, omega_rad_s)`` - the raw per-tooth speed, in batches;
+* ``log_diagnosis(result)`` - a :class:`~monitor.results.DiagnosisResult` of the node's
+  periodic diagnosis (optional for subclasses: the default ignores it);
 * ``open()`` before the first call and ``close(summary)`` after the last.
 
 Every sink is a context manager (``with HeadlessLog(d) as log: ...``) and serialises its
@@ -22,7 +24,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from monitor.results import BlockResult
+from monitor.results import DIAGNOSIS_STATUSES, BlockResult, DiagnosisResult
 
 #: Block states a worker may report (see ``BlockResult.status``).
 BLOCK_STATUSES = ("ok", "failed", "skipped", "merged")
@@ -31,6 +33,7 @@ BLOCK_STATUSES = ("ok", "failed", "skipped", "merged")
 EVENT_LEVELS = {
     "warning": "WARN",
     "worker_failure": "ERROR",
+    "diagnosis_failure": "ERROR",
     "error": "ERROR",
     "operating_point": "INFO",
     "info": "INFO",
@@ -97,6 +100,27 @@ def validate_block(block: object) -> BlockResult:
         if not isinstance(d, dict) or "cause" not in d:
             raise SinkError(f"block {block.block_index}: diagnostics[{i}] must be a dict with at least 'cause'")
     return block
+
+
+def validate_diagnosis(result: object) -> DiagnosisResult:
+    """Check that ``result`` is a loggable :class:`DiagnosisResult`; return it."""
+    if not isinstance(result, DiagnosisResult):
+        raise SinkError(f"log_diagnosis() needs a DiagnosisResult, got {type(result).__name__}")
+    i = result.diagnosis_index
+    if result.status not in DIAGNOSIS_STATUSES:
+        raise SinkError(f"diagnosis {i}: status {result.status!r} is not one of {DIAGNOSIS_STATUSES}")
+    for name in ("diagnosis_index", "t_start_ns", "t_ns", "op_id"):
+        v = getattr(result, name)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise SinkError(f"diagnosis {i}: {name} must be an integer, got {type(v).__name__}")
+    if result.t_ns < result.t_start_ns:
+        raise SinkError(f"diagnosis {i}: t_ns {result.t_ns} is before t_start_ns {result.t_start_ns}")
+    if result.status == "ok" and not isinstance(result.verdict, str):
+        raise SinkError(f"diagnosis {i}: an ok diagnosis needs a verdict (str), got {result.verdict!r}")
+    for k, f in enumerate(result.findings):
+        if not isinstance(f, dict) or "cause" not in f:
+            raise SinkError(f"diagnosis {i}: findings[{k}] must be a dict with at least 'cause'")
+    return result
 
 
 def validate_event(kind: object, text: object, t_ns: object) -> tuple[str, str, int]:
@@ -214,6 +238,15 @@ class Sink(ABC):
             if t.size:
                 self._do_log_speed_trace(t, w)
 
+    def log_diagnosis(self, result: DiagnosisResult) -> None:
+        validate_diagnosis(result)
+        with self._lock:
+            self._check_open("log_diagnosis")
+            self._do_log_diagnosis(result)
+
+    def _do_log_diagnosis(self, result: DiagnosisResult) -> None:
+        """Default: sinks that do not know diagnoses ignore them."""
+
     # hooks ----------------------------------------------------------------
     @abstractmethod
     def _do_open(self) -> None: ...
@@ -303,6 +336,9 @@ class MultiSink(Sink):
 
     def _do_log_speed_trace(self, t_ns: np.ndarray, omega_rad_s: np.ndarray) -> None:
         self._fan("log_speed_trace", t_ns, omega_rad_s)
+
+    def _do_log_diagnosis(self, result: DiagnosisResult) -> None:
+        self._fan("log_diagnosis", result)
 
     def _do_close(self, summary: dict | None) -> None:
         self._fan("close", summary)

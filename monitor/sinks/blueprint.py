@@ -44,6 +44,10 @@ FIT_TIME = "/fit/time"
 FIT_EFFORT = "/fit/effort"
 OPERATING_POINT = "/operating_point"
 
+DIAGNOSIS = "/diagnosis"
+DIAGNOSIS_SCORE = "/diagnosis/score"
+DIAGNOSIS_WALL_TIME = "/diagnosis/wall_time_s"
+
 LOG = "/log"
 LOG_BLOCKS = "/log/blocks"
 LOG_DIAGNOSTICS = "/log/diagnostics"
@@ -67,6 +71,11 @@ PRESSURE_WIDTH, PRESSURE_HEIGHT = 720.0, 360.0
 
 def parameter_path(name: str, cylinder: int) -> str:
     return f"{PARAMETERS}/{name}/cylinder_{int(cylinder)}"
+
+
+def diagnosis_score_path(cause: str) -> str:
+    """Scalar path of one cause's held-out score in the periodic diagnosis."""
+    return f"{DIAGNOSIS_SCORE}/{cause}"
 
 
 def pressure_path(cylinder: int, which: str) -> str:

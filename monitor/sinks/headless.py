@@ -11,11 +11,27 @@ Files in the log directory:
     diagnostics, warnings);
 ``events.jsonl``
     ``{"t_ns", "kind", "text"}`` per event;
+``diagnoses.jsonl``
+    one line per periodic diagnosis of the node (``DiagnosisResult.to_json()``): ``"type":
+    "diagnosis"``, ``diagnosis_index``, ``t_start_ns`` / ``t_ns`` (bench time of the oldest
+    block's start / newest block's end), ``op_id``, ``operating_point``, ``mean_speed_rpm``,
+    ``block_indices`` / ``blocks_used``, ``cycles_used``, ``cranking_blocks``,
+    ``motored_blocks``, ``wheel_learned``, ``status`` (``ok`` | ``failed``), ``verdict``,
+    ``findings`` (per cause: ``cause``, ``score``, ``accepted``, ``evidence``, ``extension``,
+    ``residual_rms_before_rad_s``, ``residual_rms_after_rad_s``, ``parameters_before``,
+    ``parameters_after``; best score first), ``noise_rad_s``, ``residual_rms_base_rad_s``,
+    ``model_evaluations``, ``wall_time_s``, ``latency_s``, ``error``;
 ``speed_trace.i8f8`` (only with ``speed_trace=True``)
     raw per-tooth speed as little-endian records ``(int64 t_ns, float64 omega_rad_s)``;
 ``blocks.parquet``, ``summary.parquet``, ``summary.txt``, ``summary.json``
     written by ``close()``: all rows, the per-cylinder summary
-    (:func:`monitor.sinks.summary.summarize_rows`) and the caller's run summary.
+    (:func:`monitor.sinks.summary.summarize_rows`) and the caller's run summary;
+``diagnoses.parquet``
+    written by ``close()`` when ``diagnoses.jsonl`` holds records: one row per diagnosis and
+    finding (``DiagnosisResult.to_rows()``: the scalar fields above plus ``first_block_index``,
+    ``last_block_index``, ``finding_rank`` (1 = best score; 0 and null finding columns for a
+    failed diagnosis), ``cause``, ``score``, ``accepted``, ``residual_rms_before_rad_s``,
+    ``residual_rms_after_rad_s``, ``evidence``). The block tables are unchanged.
 
 Each block is one ``write`` per file, flushed straight to the kernel (no user-space
 buffer) and, with ``fsync=True`` (default), ``fsync``'d before ``log_block`` returns: a crash
@@ -36,7 +52,7 @@ from typing import IO
 
 import numpy as np
 
-from monitor.results import BlockResult, CylinderResult
+from monitor.results import BlockResult, CylinderResult, DiagnosisResult
 from monitor.sinks.base import Sink, SinkError
 from monitor.sinks.summary import format_summary, summarize_rows
 
@@ -44,6 +60,8 @@ ROWS_FILE = "blocks.jsonl"
 FULL_FILE = "blocks_full.jsonl"
 EVENTS_FILE = "events.jsonl"
 SPEED_FILE = "speed_trace.i8f8"
+DIAG_FILE = "diagnoses.jsonl"
+DIAG_PARQUET = "diagnoses.parquet"
 ROWS_PARQUET = "blocks.parquet"
 SUMMARY_PARQUET = "summary.parquet"
 SUMMARY_TXT = "summary.txt"
@@ -51,7 +69,8 @@ SUMMARY_JSON = "summary.json"
 
 SPEED_DTYPE = np.dtype([("t_ns", "<i8"), ("omega_rad_s", "<f8")])
 
-_LOG_FILES = (ROWS_FILE, FULL_FILE, EVENTS_FILE, SPEED_FILE, ROWS_PARQUET, SUMMARY_PARQUET, SUMMARY_TXT, SUMMARY_JSON)
+_LOG_FILES = (ROWS_FILE, FULL_FILE, EVENTS_FILE, SPEED_FILE, ROWS_PARQUET, SUMMARY_PARQUET, SUMMARY_TXT, SUMMARY_JSON,
+              DIAG_FILE, DIAG_PARQUET)
 
 
 class HeadlessLogError(SinkError):
@@ -192,6 +211,11 @@ def read_events(path: str | os.PathLike, *, on_bad_line: str = "raise") -> list[
     return read_jsonl(_log_path(path, EVENTS_FILE), on_bad_line=on_bad_line)
 
 
+def read_diagnoses(path: str | os.PathLike, *, on_bad_line: str = "raise") -> list[dict]:
+    """Diagnosis records of a log directory (or of a ``diagnoses.jsonl`` path)."""
+    return read_jsonl(_log_path(path, DIAG_FILE), on_bad_line=on_bad_line)
+
+
 def read_speed_trace(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """``(t_ns int64, omega_rad_s float64)`` of a log directory's speed trace; a torn last
     record (fewer than 16 bytes) is dropped."""
@@ -254,6 +278,17 @@ _ROW_TYPES = {
 }
 
 
+_DIAG_TYPES = {
+    "diagnosis_index": "int64", "t_start_ns": "int64", "t_ns": "int64", "op_id": "int64",
+    "mean_speed_rpm": "float64", "blocks_used": "int64", "first_block_index": "int64", "last_block_index": "int64",
+    "cycles_used": "int64", "cranking_blocks": "int64", "motored_blocks": "int64", "wheel_learned": "bool_",
+    "status": "string", "verdict": "string", "noise_rad_s": "float64", "residual_rms_base_rad_s": "float64",
+    "model_evaluations": "int64", "wall_time_s": "float64", "latency_s": "float64", "error": "string",
+    "finding_rank": "int64", "cause": "string", "score": "float64", "accepted": "bool_",
+    "residual_rms_before_rad_s": "float64", "residual_rms_after_rad_s": "float64", "evidence": "string",
+}
+
+
 def _import_pyarrow():
     try:
         import pyarrow as pa
@@ -264,12 +299,14 @@ def _import_pyarrow():
     return pa, pq
 
 
-def rows_to_table(rows: Sequence[dict]):
+def rows_to_table(rows: Sequence[dict], types: dict | None = None):
     """pyarrow Table of rows with the known columns typed (unknown ones inferred, else JSON text).
 
     Known float columns keep None as null; their NaN values arrive as null already (JSON log).
+    ``types``: column -> pyarrow type name (default: the block rows' columns).
     """
     pa, _ = _import_pyarrow()
+    _types = _ROW_TYPES if types is None else types
     names: list[str] = []
     for r in rows:
         for k in r:
@@ -278,7 +315,7 @@ def rows_to_table(rows: Sequence[dict]):
     cols = {}
     for k in names:
         vals = [r.get(k) for r in rows]
-        t = _ROW_TYPES.get(k)
+        t = _types.get(k)
         if t is not None:
             if t == "float64":
                 vals = [None if v is None else float(v) for v in vals]
@@ -288,7 +325,19 @@ def rows_to_table(rows: Sequence[dict]):
                 cols[k] = pa.array(vals)
             except (pa.ArrowInvalid, pa.ArrowTypeError):
                 cols[k] = pa.array([None if v is None else json.dumps(v) for v in vals], type=pa.string())
-    return pa.table(cols) if cols else pa.table({k: pa.array([], type=getattr(pa, t)()) for k, t in _ROW_TYPES.items()})
+    return pa.table(cols) if cols else pa.table({k: pa.array([], type=getattr(pa, t)()) for k, t in _types.items()})
+
+
+def diagnosis_rows(records: Sequence[dict]) -> list[dict]:
+    """Flat rows (as ``DiagnosisResult.to_rows()``) of ``diagnoses.jsonl`` records."""
+    keys = {f.name for f in dataclasses.fields(DiagnosisResult)}
+    out = []
+    for r in records:
+        kw = {k: v for k, v in r.items() if k in keys}
+        for k in ("mean_speed_rpm", "noise_rad_s", "residual_rms_base_rad_s"):
+            kw[k] = _float(kw.get(k))
+        out.extend(DiagnosisResult(**kw).to_rows())
+    return out
 
 
 def summary_to_table(table: Sequence[dict]):
@@ -348,6 +397,7 @@ class HeadlessLog(Sink):
         self.stream = stream
         self._fds: dict[str, int] = {}
         self.blocks_written = 0
+        self.diagnoses_written = 0
         self.summary_table: list[dict] | None = None
 
     @property
@@ -369,7 +419,7 @@ class HeadlessLog(Sink):
             if self.if_exists == "overwrite":
                 for n in present:
                     (d / n).unlink()
-        names = [ROWS_FILE, EVENTS_FILE] + ([FULL_FILE] if self.full_json else []) + ([SPEED_FILE] if self.speed_trace else [])
+        names = [ROWS_FILE, EVENTS_FILE, DIAG_FILE] + ([FULL_FILE] if self.full_json else []) + ([SPEED_FILE] if self.speed_trace else [])
         try:
             for n in names:
                 fd = os.open(d / n, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -415,6 +465,11 @@ class HeadlessLog(Sink):
             self._sync(FULL_FILE)
         self.blocks_written += 1
 
+    def _do_log_diagnosis(self, result: DiagnosisResult) -> None:
+        _write_all(self._fds[DIAG_FILE], (_dumps(result.to_json()) + "\n").encode())
+        self._sync(DIAG_FILE)
+        self.diagnoses_written += 1
+
     def _do_log_event(self, kind: str, text: str, t_ns: int) -> None:
         _write_all(self._fds[EVENTS_FILE], (_dumps({"t_ns": t_ns, "kind": kind, "text": text}) + "\n").encode())
         self._sync(EVENTS_FILE)
@@ -449,9 +504,13 @@ class HeadlessLog(Sink):
             _, pq = _import_pyarrow()
             pq.write_table(rows_to_table(rows), d / ROWS_PARQUET)
             pq.write_table(summary_to_table(table), d / SUMMARY_PARQUET)
+            diag = read_diagnoses(d, on_bad_line="skip")
+            if diag:
+                pq.write_table(rows_to_table(diagnosis_rows(diag), _DIAG_TYPES), d / DIAG_PARQUET)
         (d / SUMMARY_TXT).write_text(text)
         (d / SUMMARY_JSON).write_text(json.dumps(to_jsonable({"run": summary, "cylinders": table,
-                                                              "blocks_logged_this_session": self.blocks_written}),
+                                                              "blocks_logged_this_session": self.blocks_written,
+                                                              "diagnoses_logged_this_session": self.diagnoses_written}),
                                                  indent=2, allow_nan=False) + "\n")
         if self.print_summary:
             print(text, end="", file=self.stream or sys.stdout, flush=True)

@@ -21,6 +21,12 @@ What is logged (entity paths in :mod:`monitor.sinks.blueprint`):
   compression ratio, block compression ratio, residual rms, fit time/latency/iterations,
   mean speed, measured vs model pressure when present, and text lines for the block
   outcome, its diagnoses and its warnings;
+* per periodic diagnosis (:class:`~monitor.results.DiagnosisResult`) at ``bench_time = t_ns``
+  and ``block`` = its newest block: the verdict as a text line in ``/log/diagnostics``
+  (WARN for a fault, INFO for ``none``, ERROR for a failed diagnosis), every finding's score
+  as a scalar at ``/diagnosis/score/<cause>`` and the wall time at
+  ``/diagnosis/wall_time_s`` (not in the default layout; add a time-series view of
+  ``/diagnosis`` in the viewer);
 * events as text lines at their bench time;
 * the raw speed trace with ``send_columns`` (one call per batch, no per-tooth logging).
 
@@ -38,7 +44,7 @@ import urllib.parse
 
 import numpy as np
 
-from monitor.results import BlockResult
+from monitor.results import BlockResult, DiagnosisResult
 from monitor.sinks import blueprint as bp
 from monitor.sinks.base import EVENT_LEVELS, Sink, SinkError
 from monitor.sinks.plot2d import PlotFrame, fit_frame, frame_grid, needs_refit, polyline_pieces
@@ -363,6 +369,28 @@ class RerunSink(Sink):
             meas = which == "pressure_meas_pa"
             color = _cyl_color(c) if meas else tuple(int(0.55 * v + 0.45 * 255) for v in _cyl_color(c))
             self._curve(bp.pressure_path(c, which), frame, x, p, color, width_pt=1.5 if meas else 1.0)
+
+    # ------------------------------------------------------------------ diagnoses
+    def _do_log_diagnosis(self, d: DiagnosisResult) -> None:
+        self._set_time(d.t_ns, d.block_indices[-1] if d.block_indices else None)
+        self._last_t_ns = max(self._last_t_ns or 0, int(d.t_ns))
+        span = f"blocks {d.block_indices[0]}..{d.block_indices[-1]}" if d.block_indices else "no blocks"
+        head = (f"diagnosis {d.diagnosis_index} (operating point {d.op_id}, {span}, {d.cycles_used} cycles"
+                + (f", {d.mean_speed_rpm:.0f} rpm" if _f(d.mean_speed_rpm) is not None else "") + ")")
+        if d.status != "ok":
+            self._text(bp.LOG_DIAGNOSTICS, f"{head} failed: {d.error}", "ERROR")
+        else:
+            top = next((f for f in d.findings if f.get("cause") == d.verdict), None)
+            score = None if top is None else _f(top.get("score"))
+            ev = None if top is None else top.get("evidence")
+            runners = ", ".join(f"{f.get('cause')} {_f(f.get('score')) or 0.0:.3g}" for f in d.findings[:4])
+            self._text(bp.LOG_DIAGNOSTICS,
+                       f"{head} verdict: {d.verdict}{'' if score is None else f' score {score:.3g}'}"
+                       f"{'' if ev in (None, '') else f' - {ev}'} | scores: {runners} | {d.wall_time_s:.3g} s",
+                       "INFO" if str(d.verdict).lower() in NO_FAULT_CAUSES else "WARN")
+            for f in d.findings:
+                self._scalar(bp.diagnosis_score_path(str(f.get("cause"))), f.get("score"), name=str(f.get("cause")))
+        self._scalar(bp.DIAGNOSIS_WALL_TIME, d.wall_time_s, name="wall_time_s")
 
     # ------------------------------------------------------------------ events, trace
     def _do_log_event(self, kind: str, text: str, t_ns: int) -> None:
