@@ -18,7 +18,7 @@ export XDG_CACHE_HOME    := $(TMPENV)/cache
 export OPENBLAS_NUM_THREADS := 1
 export MPLBACKEND        := Agg
 
-.PHONY: test bench demo install clean test-slow soak diagnose-eval
+.PHONY: test bench demo install clean test-slow soak diagnose-eval genset paper-lesson
 
 $(PY):
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (or set PYTHON=...)"; exit 1; }
@@ -51,6 +51,12 @@ demo: $(STAMP)
 
 diagnose-eval: $(STAMP)
 	$(PY) -m monitor.diagnose.evaluate --n 50 --out benchmarks/results/diagnose_eval
+
+genset: $(STAMP)
+	$(PY) -m benchmarks.genset_study
+
+paper-lesson: $(STAMP)
+	$(PY) -m benchmarks.paper_lesson
 
 clean:
 	rm -rf $(TMPENV) .pytest_cache build *.egg-info

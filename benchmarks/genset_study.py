@@ -111,18 +111,19 @@ def _jsonable(o):
 def table_md(results: list[dict]) -> str:
     head = ("| point | cycles | p-based m | s-based m | p-based dur [deg] | s-based dur [deg] | p-based CF | "
             "s-based CF | SOC [deg ATDC] | p_in [bar] | IMEP meas / p-fit / s-fit [bar] | p-fit rms [bar] | "
-            "speed rms before -> after [rad/s] (noise) | verdict |\n|" + "---|" * 14 + "\n")
+            "speed-fit rms [rad/s] (noise) | diagnosis rms before -> after [rad/s] | verdict |\n|" + "---|" * 15 + "\n")
     rows = []
     for r in results:
         pm, ps, s, d = r["pressure_mean"], r["pressure_spread"], r["speed"], r["diagnosis"]
+        before = d["findings"][0]["residual_rms_before_rad_s"] if d and d["findings"] else float("nan")
         after = d["findings"][0]["residual_rms_after_rad_s"] if d and d["findings"] else float("nan")
         rows.append(
             f"| {r['name']} | {r['cycles']} | {pm['form_factor']:.2f} ± {ps['form_factor']:.2f} | {s['form_factor']:.2f} | "
             f"{pm['duration_deg']:.1f} ± {ps['duration_deg']:.1f} | {s['duration_deg']:.1f} | "
             f"{pm['cf_heat']:.2f} ± {ps['cf_heat']:.2f} | {s['cf_heat']:.2f} | {pm['soc_deg_atdc']:.1f} | "
             f"{pm['intake_pressure_pa'] / 1e5:.2f} | {pm['imep_measured_pa'] / 1e5:.2f} / {pm['imep_model_pa'] / 1e5:.2f} / "
-            f"{s['imep_pa'] / 1e5:.2f} | {pm['residual_rms_pa'] / 1e5:.2f} | {s['residual_rms_rad_s']:.2f} -> "
-            f"{after:.2f} ({s['noise_rad_s']:.2f}) | {d['verdict'] if d else '-'} |")
+            f"{s['imep_pa'] / 1e5:.2f} | {pm['residual_rms_pa'] / 1e5:.2f} | {s['residual_rms_rad_s']:.2f} "
+            f"({s['noise_rad_s']:.2f}) | {before:.2f} -> {after:.2f} | {d['verdict'] if d else '-'} |")
     return head + "\n".join(rows) + "\n"
 
 
