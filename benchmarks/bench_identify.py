@@ -6,6 +6,7 @@ against scipy's trf and dogbox on the same structured problem."""
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -15,6 +16,7 @@ def run(quick: bool = False) -> dict:
 
     from monitor.engine.config import load_engine
     from monitor.engine.cylinder import CycleInputs
+    from monitor.identify.cranking import cycle_mean_speed_rpm
     from monitor.identify.experiments import NOMINAL, START_FACTORS, truth_parameters
     from monitor.identify.speed import PARAMS, SpeedFitOptions, SpeedModel, fit_speed
 
@@ -35,21 +37,35 @@ def run(quick: bool = False) -> dict:
         f = fit_speed(cfg, om, op, start=start, reference=NOMINAL, options=SpeedFitOptions(method=method))
         out[f"cold_{method}"] = {"wall_time_s": time.perf_counter() - t0, "model_evaluations": f.fit.model_evaluations,
                                  "iterations": f.fit.iterations, "nfev": f.fit.nfev, "max_abs_error_rel": err(f)}
-    # warm start from a result 5 % off
+    # warm start from a result 5 % off. The model is built at the fit's operating point
+    # (mean speed of the trace) so that fit_speed really reuses it, as a node keeping its
+    # model between blocks would: IVC states and their parameter sensitivity carry over.
     warm = [{p: c[p] * (1.05 if q % 2 == 0 else 0.95) for q, p in enumerate(PARAMS)}
             for c in [dict(zip(PARAMS, t)) for t in truth]]
-    sm = SpeedModel(cfg, op)
+    op_fit = replace(op, speed_rpm=cycle_mean_speed_rpm(om))
+    sm = SpeedModel(cfg, op_fit)
     prev = fit_speed(cfg, om, op, start=start, reference=NOMINAL, model=sm)  # the previous block's fit
     t0 = time.perf_counter()
     f = fit_speed(cfg, om, op, start=warm, reference=NOMINAL, model=sm)
     out["warm_lm_params_only"] = {"wall_time_s": time.perf_counter() - t0,
                                   "model_evaluations": f.fit.model_evaluations,
                                   "iterations": f.fit.iterations, "max_abs_error_rel": err(f)}
-    t0 = time.perf_counter()
-    f = fit_speed(cfg, om, op, start=warm, reference=NOMINAL, model=sm, jacobian=prev.fit.jacobian)
-    out["warm_lm"] = {"wall_time_s": time.perf_counter() - t0, "model_evaluations": f.fit.model_evaluations,
-                      "iterations": f.fit.iterations, "njev": f.fit.njev, "max_abs_error_rel": err(f),
-                      "note": "start 5 % off, Jacobian of the previous fit reused with Broyden updates"}
+    variants = {
+        "warm_lm": (sm, SpeedFitOptions(), "start 5 % off, Jacobian of the previous fit: one-sweep residuals with "
+                    "predicted IVC states, then the full periodic model and a fresh Jacobian"),
+        "warm_lm_fresh_model": (None, SpeedFitOptions(), "as warm_lm with a new SpeedModel (no IVC states or "
+                                "sensitivities from the previous fit)"),
+        "warm_lm_previous_method": (sm, SpeedFitOptions(warm_sweeps=False, warm_stop_stderr=None),
+                                    "the method before: Broyden updates on full periodic residuals"),
+    }
+    for name, (model, opts, note) in variants.items():
+        m = model if model is not None else SpeedModel(cfg, op_fit)
+        c0 = m.n_cycles
+        t0 = time.perf_counter()
+        f = fit_speed(cfg, om, op, start=warm, reference=NOMINAL, model=m, options=opts, jacobian=prev.fit.jacobian)
+        out[name] = {"wall_time_s": time.perf_counter() - t0, "model_evaluations": f.fit.model_evaluations,
+                     "cylinder_cycles": m.n_cycles - c0, "iterations": f.fit.iterations, "nfev": f.fit.nfev,
+                     "njev": f.fit.njev, "max_abs_error_rel": err(f), "message": f.fit.message, "note": note}
     # naive: scipy least_squares with its default finite differences over the whole engine model
     sm2 = SpeedModel(cfg, op)
     x0 = np.array([s[p] for s in start for p in PARAMS])

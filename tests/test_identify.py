@@ -126,3 +126,30 @@ def test_experiment_systematic_cr_error_and_remedy(engine):
     assert good.max_abs_error_rel < 0.2 * bad.max_abs_error_rel
     assert good.max_abs_error_rel < 1e-2
     assert abs(np.mean(good.imep_error_pa)) < 1e3
+
+
+# ---- speed fit: warm start -------------------------------------------------------------
+def test_speed_warm_start_lands_on_the_cold_optimum(engine):
+    """A warm start (previous Jacobian, one-sweep residuals, then the full periodic model
+    and a fresh Jacobian) from 5 % off lands on the cold fit's optimum to a small fraction
+    of the standard errors, with fewer model runs, and its final trace is the full
+    periodic model (a new model started from scratch gives the same omega)."""
+    from monitor.identify.cranking import cycle_mean_speed_rpm
+    from monitor.identify.speed import PARAMS, SpeedModel, fit_speed
+
+    op = CycleInputs(speed_rpm=3000.0, ignition_deg_btdc=35.0)
+    truth = ex.truth_parameters(engine.engine.cylinders)
+    om = SpeedModel(engine, op).omega(truth) + np.random.default_rng(3).normal(0.0, 2e-3, 720)
+    sm = SpeedModel(engine, replace(op, speed_rpm=cycle_mean_speed_rpm(om)))
+    start = [dict(zip(PARAMS, (ex.NOMINAL[p] * f for p, f in zip(PARAMS, ex.START_FACTORS))))] * len(truth)
+    cold = fit_speed(engine, om, op, start=start, reference=ex.NOMINAL, model=sm)
+    warm0 = [{p: c[p] * (1.05 if q % 2 == 0 else 0.95) for q, p in enumerate(PARAMS)} for c in cold.cylinders]
+    warm = fit_speed(engine, om, op, start=warm0, reference=ex.NOMINAL, model=sm, jacobian=cold.fit.jacobian)
+    assert warm.fit.success, warm.fit.message
+    for cc, cw in zip(cold.cylinders, warm.cylinders):
+        for p in PARAMS:
+            assert abs(cw[p] - cc[p]) < 0.1 * cc[f"{p}_stderr"], (p, cw[p], cc[p], cc[f"{p}_stderr"])
+            assert abs(cw[f"{p}_stderr"] / cc[f"{p}_stderr"] - 1) < 0.05
+    assert warm.fit.model_evaluations < 0.5 * cold.fit.model_evaluations
+    fresh = SpeedModel(engine, sm.op).omega([tuple(c[p] for p in PARAMS) for c in warm.cylinders])
+    assert np.max(np.abs(fresh - warm.omega_sim_rad_s)) < 1e-6

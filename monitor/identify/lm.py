@@ -71,12 +71,17 @@ def fit(residual: Callable[[np.ndarray], np.ndarray], x0: Sequence[float], lower
         upper: Sequence[float], names: Sequence[str], *, jac: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
         x_scale: Sequence[float] | None = None, max_nfev: int = 60, ftol: float = 1e-10, xtol: float = 1e-8,
         gtol: float = 1e-10, diff_step: float = 1e-4, count_model: Callable[[], int] | None = None,
-        method: str = "lm", jac0: np.ndarray | None = None) -> FitResult:
+        method: str = "lm", jac0: np.ndarray | None = None, stderr_tol: float | None = None,
+        broyden_restart: bool = False) -> FitResult:
     """Minimise 0.5 * sum(residual(x)^2) subject to lower <= x <= upper.
 
     ``jac(x, r)`` returns the Jacobian d residual / d x (unscaled); without it scipy uses
     forward differences with relative step ``diff_step``. ``count_model`` reports the
     number of model evaluations (cylinder simulations) done so far, for the result.
+    ``stderr_tol`` (lm only): also stop, before evaluating it, when the next step would
+    move every free parameter by less than this fraction of its standard error (from the
+    current Jacobian and residual): further iterations cannot change the result by more
+    than a small fraction of its uncertainty. ``broyden_restart``: see ``projected_lm``.
     """
     t0 = time.perf_counter()
     x0 = np.asarray(x0, dtype=float)
@@ -137,7 +142,7 @@ def fit(residual: Callable[[np.ndarray], np.ndarray], x0: Sequence[float], lower
                 return jj
         j0 = None if jac0 is None else np.asarray(jac0, dtype=float) * scale[None, :]
         res = projected_lm(fun, jac_fn, z0, zlo, zhi, max_nfev=max_nfev, ftol=ftol, xtol=xtol, gtol=gtol,
-                           callback=callback, jac0=j0)
+                           callback=callback, jac0=j0, stderr_tol=stderr_tol, broyden_restart=broyden_restart)
     elif method in ("trf", "dogbox"):
         res = least_squares(fun, z0, jac=jac_fn if jac_fn else "2-point", bounds=(zlo, zhi), method=method,
                             x_scale=1.0, max_nfev=max_nfev, ftol=ftol, xtol=xtol, gtol=gtol,
@@ -183,15 +188,18 @@ class _Intermediate:
 
 
 def projected_lm(fun, jac, x0, lo, hi, *, max_nfev=60, ftol=1e-10, xtol=1e-8, gtol=1e-10, callback=None,
-                 jac0=None):
+                 jac0=None, stderr_tol=None, broyden_restart=False):
     """Box-constrained Levenberg-Marquardt (see module docstring). Returns a result with
     scipy-like fields: x, fun, jac, nfev, njev, success, message, active_mask.
     ``jac0``: start Jacobian (warm start); then Broyden updates replace recomputation
-    until a step fails."""
+    until a step fails (``broyden_restart``: the true Jacobian then becomes the start of
+    new Broyden updates instead of being recomputed at every step). ``stderr_tol``: stop when the proposed step is below this fraction
+    of every free parameter's standard error (see ``fit``)."""
     x = np.clip(np.asarray(x0, dtype=float), lo, hi)
     r = fun(x)
     nfev = 1
     broyden = jac0 is not None
+    fresh = not broyden  # J is a true Jacobian at x
     if broyden:
         J, njev = np.array(jac0, dtype=float), 0
     else:
@@ -230,6 +238,13 @@ def projected_lm(fun, jac, x0, lo, hi, *, max_nfev=60, ftol=1e-10, xtol=1e-8, gt
         if np.linalg.norm(dx) <= xtol * (np.linalg.norm(x) + xtol):
             message, success = "step below xtol", True
             break
+        if stderr_tol is not None and r.size > x.size:
+            # standard errors of the free parameters from the current J and residual:
+            # sigma_i^2 = s^2 [(J^T J)^-1]_ii with s^2 = cost / (m - n)
+            sig = np.sqrt(np.clip(np.diag(np.linalg.pinv(Af)), 0.0, None) * cost / (r.size - x.size))
+            if np.all(np.abs(dx[free]) <= stderr_tol * sig):
+                message, success = f"step below {stderr_tol:g} standard errors", True
+                break
         r_new = fun(x_new)
         nfev += 1
         cost_new = float(r_new @ r_new)
@@ -246,6 +261,7 @@ def projected_lm(fun, jac, x0, lo, hi, *, max_nfev=60, ftol=1e-10, xtol=1e-8, gt
             if broyden:
                 # rank-one secant update: J_new dx = r_new - r_old
                 J = J + np.outer((r - r_old) - J @ dx, dx) / float(dx @ dx)
+                fresh = False
             if rel < ftol:
                 message, success = "relative reduction below ftol", True
                 if not broyden:
@@ -256,11 +272,13 @@ def projected_lm(fun, jac, x0, lo, hi, *, max_nfev=60, ftol=1e-10, xtol=1e-8, gt
                 J = jac(x)
                 njev += 1
             A = J.T @ J
-        elif broyden:
-            # the approximate Jacobian failed: fall back to a true one at x
-            broyden = False
+        elif broyden and not fresh:
+            # the approximate Jacobian failed: fall back to a true one at x (and, with
+            # ``broyden_restart``, carry on with secant updates of that one)
+            broyden = broyden_restart
             J = jac(x)
             njev += 1
+            fresh = True
             A = J.T @ J
         else:
             mu *= nu

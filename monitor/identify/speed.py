@@ -22,13 +22,14 @@ import numpy as np
 
 from ..dynamics.crank import CrankModel, simulate_crank
 from ..engine.config import EngineConfig
-from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
+from ..engine.cylinder import S_MU, S_TU, S_XR, CycleInputs, CycleModel, ModelOptions
 from .cranking import cycle_mean_speed_rpm
 from .lm import FitResult, fit
 from .pressure import fired_start_values
 
 PARAMS = ("form_factor", "duration_deg", "cf_heat")
 DEFAULT_REL_BOUNDS = {"form_factor": 0.4, "duration_deg": 0.1, "cf_heat": 0.4}
+_IVC_IDX = [S_MU, S_TU, S_XR]  # the IVC state components the periodic iteration carries
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,14 @@ class SpeedFitOptions:
     # periodic-state tolerance of the finite-difference runs (they start from the base
     # point's converged IVC state); its error enters the Jacobian as tol / fd_rel_step
     jacobian_model_tol_rel: float = 1e-6
+    # warm start with a previous Jacobian (``fit_speed(..., jacobian=J)``): the LM steps
+    # use one-cycle residuals (one sweep of the periodic iteration per cylinder from its
+    # latest IVC state); the result is then confirmed with the full periodic model and a
+    # fresh Jacobian (``warm_sweeps=False``: every residual is the full periodic model)
+    warm_sweeps: bool = True
+    # warm start: stop when the next step would move every parameter by less than this
+    # fraction of its standard error (None: the usual ftol/xtol rules only)
+    warm_stop_stderr: float | None = 0.02
 
 
 @dataclass
@@ -105,33 +114,105 @@ class SpeedModel:
             c = CycleModel(cfg, replace(mo, closed_only=True))
             c._tables = first._tables
             self.closed_models.append(c)
+        self.sweep_models = []
+        for _ in range(cfg.engine.cylinders):
+            c = CycleModel(cfg, replace(mo, max_cycles=1))
+            c._tables = first._tables
+            self.sweep_models.append(c)
         self.crank_model = CrankModel.build(cfg)
         self.n_cylinder_runs = 0
+        self.n_cycles = 0  # simulated cylinder cycles (a periodic run counts all of its cycles)
         self._cache: dict[tuple, object] = {}
+        # per cylinder: the latest estimate of the periodic IVC state, (parameters, state)
+        self._state: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        # per cylinder: first-order sensitivity of the periodic IVC state (m_u, T_u, x_r)
+        # to (m, duration, CF), from the finite-difference runs of the Jacobians
+        self.ivc_sensitivity: dict[int, np.ndarray] = {}
+
+    def _inputs(self, m: float, d: float, cf: float) -> CycleInputs:
+        return replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf)
+
+    def _store(self, key, r) -> None:
+        if len(self._cache) > 64:
+            self._cache.clear()
+        self._cache[key] = r
+
+    def _predict(self, k: int, p: np.ndarray, p0: np.ndarray, y0: np.ndarray) -> np.ndarray:
+        """IVC state at parameters p from the state y0 at p0 and the first-order sensitivity
+        (y0 itself without a sensitivity or when the prediction leaves a sane range)."""
+        y = np.array(y0, dtype=float)
+        S = self.ivc_sensitivity.get(k)
+        if S is not None:
+            dy = S @ (p - p0)
+            ref = np.array([y[S_MU], y[S_TU], 1.0])
+            if np.all(np.abs(dy) < 0.05 * ref):
+                y[_IVC_IDX] += dy
+        return y
+
+    def _learn(self, k: int, p: np.ndarray, base, y_new: np.ndarray) -> None:
+        """Sensitivity column from a one-parameter finite-difference run started at ``base``."""
+        dp = p - np.array([base.form_factor, base.duration_deg, base.cf_heat])
+        nz = np.flatnonzero(dp)
+        if nz.size == 1:
+            S = self.ivc_sensitivity.setdefault(k, np.zeros((3, 3)))
+            S[:, nz[0]] = (y_new[_IVC_IDX] - base.ivc_state[_IVC_IDX]) / dp[nz[0]]
 
     def cylinder(self, k: int, m: float, d: float, cf: float):
+        """Periodic (converged) cycle of cylinder k, cached by its parameters; the periodic
+        iteration starts from the cylinder's latest IVC state, moved by the sensitivity."""
         key = (k, m, d, cf)
+        p = np.array([m, d, cf])
         r = self._cache.get(key)
         if r is None:
             self.n_cylinder_runs += 1
-            r = self.models[k].run(replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf))
-            if len(self._cache) > 64:
-                self._cache.clear()
-            self._cache[key] = r
+            st = self._state.get(k)
+            y = self._predict(k, p, *st) if st is not None else None
+            r = self.models[k].run(self._inputs(m, d, cf), ivc_state=y)
+            self.n_cycles += r.cycles
+            self._store(key, r)
+        self._state[k] = (p, r.ivc_state)
         return r
+
+    def cylinder_sweep(self, k: int, m: float, d: float, cf: float):
+        """One cycle of cylinder k from its predicted IVC state (one sweep of the periodic
+        iteration): the trace errs by the error of the prediction (a fraction of a per
+        cent of the parameter effect for steps of a few per cent); exact (and cached as
+        the periodic result) when the start state already was periodic (``converged``)."""
+        key = (k, m, d, cf)
+        r = self._cache.get(key)
+        st = self._state.get(k)
+        if r is not None or st is None:
+            return self.cylinder(k, m, d, cf)
+        p = np.array([m, d, cf])
+        self.n_cylinder_runs += 1
+        self.n_cycles += 1
+        r = self.sweep_models[k].run(self._inputs(m, d, cf), ivc_state=self._predict(k, p, *st))
+        self._state[k] = (p, r.ivc_state)  # one map iteration further than the start state
+        if r.converged:
+            self._store(key, r)
+        return r
+
+    def omega_sweep(self, per_cyl: Sequence[tuple[float, float, float]]) -> np.ndarray:
+        """omega from one sweep per cylinder (see ``cylinder_sweep``)."""
+        return self.crank(np.vstack([self.cylinder_sweep(k, *p).pressure_pa for k, p in enumerate(per_cyl)])).omega_rad_s
 
     def cylinder_pressure_closed(self, k: int, m: float, d: float, cf: float, base) -> np.ndarray:
         """Pressure with the closed part re-run from ``base``'s IVC state, the rest from ``base``."""
         self.n_cylinder_runs += 1
-        r = self.closed_models[k].run(replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf),
-                                      ivc_state=base.ivc_state)
+        self.n_cycles += 1
+        r = self.closed_models[k].run(self._inputs(m, d, cf), ivc_state=base.ivc_state)
         return np.where(np.isfinite(r.pressure_pa), r.pressure_pa, base.pressure_pa)
 
     def cylinder_pressure_fd(self, k: int, m: float, d: float, cf: float, base) -> np.ndarray:
-        """Periodic pressure for a finite-difference point, started from ``base``'s IVC state."""
+        """Periodic pressure for a finite-difference point, started from ``base``'s IVC state
+        moved by the sensitivity (then usually periodic within the tolerance after one cycle)."""
         self.n_cylinder_runs += 1
-        r = self.jac_models[k].run(replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf),
-                                   ivc_state=base.ivc_state)
+        p = np.array([m, d, cf])
+        p0 = np.array([base.form_factor, base.duration_deg, base.cf_heat])
+        r = self.jac_models[k].run(self._inputs(m, d, cf), ivc_state=self._predict(k, p, p0, base.ivc_state))
+        self.n_cycles += r.cycles
+        if r.converged:
+            self._learn(k, p, base, r.ivc_state)
         return r.pressure_pa
 
     def omega(self, per_cyl: Sequence[tuple[float, float, float]], *, return_all: bool = False):
@@ -216,10 +297,17 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     def residual(x):
         return sw * (om - meas(sm.omega(_unpack(x, n, o.share_cf))))
 
-    def jac(x, r):
+    def residual_sweep(x):
+        return sw * (om - meas(sm.omega_sweep(_unpack(x, n, o.share_cf))))
+
+    def jac(x, r, sweep=False):
+        """Structured forward-difference Jacobian about the periodic model at x. ``sweep``:
+        ``r`` may be a one-sweep residual, so the base omega is recomputed here."""
         per = _unpack(x, n, o.share_cf)
         base = [sm.cylinder(k, *p) for k, p in enumerate(per)]
         pr = np.vstack([b.pressure_pa for b in base])
+        om_base = meas(sm.crank(pr).omega_rad_s) if sweep else om - r / np.where(sw > 0, sw, 1)
+        col = sm.cylinder_pressure_closed if o.fast_jacobian else sm.cylinder_pressure_fd
         J = np.empty((720, x.size))
         npk = 2 if o.share_cf else 3
         for j in range(x.size):
@@ -227,28 +315,28 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
             if x[j] + h > hi_arr[j]:
                 h = -h
             if o.share_cf and j == x.size - 1:
-                if o.fast_jacobian:
-                    pr2 = np.vstack([sm.cylinder_pressure_closed(k, per[k][0], per[k][1], per[k][2] + h, base[k])
-                                     for k in range(n)])
-                else:
-                    pr2 = np.vstack([sm.cylinder_pressure_fd(k, per[k][0], per[k][1], per[k][2] + h, base[k])
-                                     for k in range(n)])
+                pr2 = np.vstack([col(k, per[k][0], per[k][1], per[k][2] + h, base[k]) for k in range(n)])
             else:
                 k, q = divmod(j, npk)
                 p = list(per[k])
                 p[q] += h
                 pr2 = pr.copy()
-                pr2[k] = (sm.cylinder_pressure_closed(k, *p, base[k]) if o.fast_jacobian
-                          else sm.cylinder_pressure_fd(k, *p, base[k]))
+                pr2[k] = col(k, *p, base[k])
             om2 = meas(sm.crank(pr2).omega_rad_s)
-            J[:, j] = -sw * (om2 - (om - r / np.where(sw > 0, sw, 1))) / h
+            J[:, j] = -sw * (om2 - om_base) / h
         return J
 
     hi_arr = np.array(hi)
     n_runs0 = sm.n_cylinder_runs
-    fr = fit(residual, x0, lo, hi, names, jac=jac, x_scale=np.abs(x0), max_nfev=o.max_nfev,
-             count_model=lambda: sm.n_cylinder_runs - n_runs0, method=o.method,
-             jac0=jacobian if (jacobian is not None and np.shape(jacobian) == (720, x0.size)) else None)
+    count = lambda: sm.n_cylinder_runs - n_runs0  # noqa: E731
+    warm = jacobian is not None and np.shape(jacobian) == (720, x0.size)
+    if warm and o.warm_sweeps and o.method == "lm":
+        fr = _fit_warm(residual_sweep, residual, lambda x, r: jac(x, r, sweep=True), x0, lo, hi, names, jacobian, o,
+                       count, sm, lambda x: _unpack(x, n, o.share_cf))
+    else:
+        fr = fit(residual, x0, lo, hi, names, jac=jac, x_scale=np.abs(x0), max_nfev=o.max_nfev,
+                 count_model=count, method=o.method, jac0=jacobian if warm else None,
+                 stderr_tol=o.warm_stop_stderr if warm and o.method == "lm" else None)
     per = _unpack(fr.x, n, o.share_cf)
     crank = sm.omega(per, return_all=True)
     cyl_res = [sm.cylinder(k, *p) for k, p in enumerate(per)]
@@ -268,3 +356,53 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     return SpeedFit(cylinders=cyls, fit=fr, omega_sim_rad_s=crank.omega_rad_s, residual_rad_s=resid,
                     residual_rms_rad_s=float(np.sqrt(np.mean(resid**2))), cylinder_results=cyl_res, crank=crank,
                     options=o)
+
+
+def _fit_warm(residual_sweep, residual, jac_sweep, x0, lo, hi, names, jacobian, o: SpeedFitOptions, count,
+              sm: SpeedModel, unpack) -> FitResult:
+    """Warm start from a previous Jacobian. First LM with Broyden updates on one-sweep
+    residuals (the periodic IVC iteration advances with the parameters: one cycle per
+    cylinder and step from the predicted IVC state, instead of a converged periodic run
+    at every trial point). Then, at that result, the full periodic model and a fresh
+    finite-difference Jacobian, and LM again on the full periodic model from there
+    (Broyden updates of the fresh Jacobian): this round usually stops at once, its
+    stopping rules met by the exact residual and Jacobian. Another round (fresh Jacobian
+    again) follows only if it moved by more than one standard error. The answer thus
+    satisfies the stationarity condition of a cold fit, with the full periodic model."""
+    t0 = time.perf_counter()
+    x, J = np.asarray(x0, dtype=float), np.asarray(jacobian, dtype=float)
+    scale = np.abs(x)
+    nfev = njev = iterations = 0
+    history: list[dict] = []
+    last_jac_x = []
+
+    def jac(xx, r):
+        last_jac_x.append(np.array(xx))
+        return jac_sweep(xx, r)
+
+    fr = None
+    for rnd in range(4):
+        fr = fit(residual_sweep if rnd == 0 else residual, x, lo, hi, names, jac=jac, x_scale=scale,
+                 max_nfev=max(o.max_nfev - nfev, 2), method="lm", jac0=J, stderr_tol=o.warm_stop_stderr,
+                 broyden_restart=True)
+        nfev += fr.nfev
+        njev += fr.njev
+        iterations += fr.iterations
+        history += fr.history
+        if nfev >= o.max_nfev:
+            break
+        if rnd > 0 and (fr.nfev == 1 or np.max(np.abs(fr.x - x) / np.where(fr.stderr > 0, fr.stderr, np.inf)) < 1.0):
+            break  # converged from an exact residual and a fresh Jacobian (or within a step of one)
+        x = fr.x
+        for k, p in enumerate(unpack(x)):  # the full periodic model at this point
+            sm.cylinder(k, *p)
+        if fr.njev and last_jac_x and np.array_equal(last_jac_x[-1], x):
+            J = fr.jacobian  # the LM already recomputed the Jacobian at its result
+        else:
+            J = jac(x, None)
+            njev += 1
+    fr.x0 = np.asarray(x0, dtype=float)
+    fr.nfev, fr.njev, fr.iterations, fr.history = nfev, njev, iterations, history
+    fr.model_evaluations = count()
+    fr.wall_time_s = time.perf_counter() - t0
+    return fr
