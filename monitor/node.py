@@ -1015,7 +1015,8 @@ class Node:
     # ---- end
     def close(self, drain: bool = True, summary_extra: dict | None = None, abort_wait_s: float = 2.0) -> dict:
         """Flush the chain, let the worker finish the queue (``drain``; else what is queued is
-        skipped and the block in flight gets ``abort_wait_s``), close the sinks; returns the summary."""
+        skipped and the block in flight gets ``abort_wait_s``), wait for a running diagnosis (as
+        long, else it is dropped and counted), close the sinks; returns the summary."""
         if self._closed:
             return self.last_summary or {}
         if not self._opened:

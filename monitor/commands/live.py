@@ -8,6 +8,9 @@ point: give the known set point with ``--mode``/``--ignition-deg-btdc``/... (rec
 the rest fired. The session ends with Ctrl-C, after ``--duration`` seconds or after
 ``--idle-timeout`` seconds without frames; the recording is always closed cleanly
 (summary and footer written), queued blocks are reported as skipped on Ctrl-C.
+``--diagnose-every N`` (shared with ``monitor replay``; default 6, 0 = off) runs the
+diagnosis in a low-priority background thread on the latest steady fired blocks; on Ctrl-C
+a running diagnosis gets two seconds, then its result is dropped (counted).
 """
 from __future__ import annotations
 

@@ -6,6 +6,11 @@ for the worker (``--overflow wait``): every block is identified on its own. With
 ``--realtime`` the recording is paced at bench time and the node behaves as on a live bus
 (``--overflow merge``: acquisition never waits, late blocks are merged or skipped).
 
+``--diagnose-every N`` (default 6; 0 = off) runs the diagnosis each time the fired operating
+point has N new steady blocks, on its latest ``--diagnose-max-blocks`` blocks, in a
+low-priority thread; the end-of-run text has a ``diagnosis`` line (count, last verdict) and
+the headless log a ``diagnoses.jsonl``. The replay ends when a running diagnosis is done.
+
 The output options are shared with ``monitor live`` (:func:`add_output_arguments`).
 """
 from __future__ import annotations
