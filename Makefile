@@ -47,7 +47,7 @@ bench: $(STAMP)
 
 demo: $(STAMP)
 	@mkdir -p out
-	$(VENV)/bin/monitor replay recordings/m202_3000rpm_wot.mcap --log out/demo --overwrite-log --save out/demo.rrd
+	$(VENV)/bin/monitor replay recordings/m202_3000rpm_wot.mcap --log out/demo --overwrite-log --save out/demo.rrd --diagnose-every 2
 
 diagnose-eval: $(STAMP)
 	$(PY) -m monitor.diagnose.evaluate --n 50 --out benchmarks/results/diagnose_eval

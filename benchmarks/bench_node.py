@@ -111,7 +111,7 @@ def run(quick: bool = False) -> dict:
     _session(cfg, rec, n_blocks)
     warm = tmp / "warm.mcap"
     _session(cfg, warm, 3, seed=2)
-    _replay(warm, NodeOptions(overflow="wait"))  # numba compile, caches
+    _replay(warm, NodeOptions(overflow="wait", diagnose_every_blocks=0))  # numba compile, caches
     bench_s = None
 
     strategies = {"reuse_refine1 (default)": IdentifyOptions(refine_steps=1),
@@ -127,7 +127,7 @@ def run(quick: bool = False) -> dict:
             walls, steadies, summ = [], [], None
             for _ in range(1 if name == "full" else repeats):
                 def go():
-                    return _replay(rec, NodeOptions(overflow="wait", identify=io), sink_dir=tmp / "log")
+                    return _replay(rec, NodeOptions(overflow="wait", identify=io, diagnose_every_blocks=0), sink_dir=tmp / "log")
                 (summ, wall, results), pinned = _with_affinity(cpus, go) if cpus else (go(), False)
                 walls.append(wall)
                 st = _steady(results, None)
@@ -153,7 +153,7 @@ def run(quick: bool = False) -> dict:
     lat_blocks = 5 if quick else 12
     lrec = tmp / "lat.mcap"
     _session(cfg, lrec, lat_blocks, seed=3)
-    summ, wall, results = _replay(lrec, NodeOptions(overflow="merge"), realtime=True)
+    summ, wall, results = _replay(lrec, NodeOptions(overflow="merge", diagnose_every_blocks=0), realtime=True)
     ok = sorted(((t, r) for t, r in results if r.status == "ok"), key=lambda x: x[1].block_index)
     t_first = ok[0][0] if ok else 0.0
     # blocks that ended after the first (full-fit) result: no backlog from the first fit left
@@ -182,7 +182,7 @@ def _overlap(rec, cfg, repeats: int) -> dict:
     from replay.player import Player
 
     items = []
-    Node(options=__import__("monitor.node", fromlist=["NodeOptions"]).NodeOptions(overflow="wait"),
+    Node(options=__import__("monitor.node", fromlist=["NodeOptions"]).NodeOptions(overflow="wait", diagnose_every_blocks=0),
          identifier_factory=lambda *a: _Collect(items)).run(Player(rec))
     fired = [it for it in items if it.mode == "fired"][:2]
 

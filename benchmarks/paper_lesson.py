@@ -97,9 +97,9 @@ def run(speed_rpm: float = 3000.0, seed: int = 11, out: Path | None = None) -> d
     if fr is not None:
         lines.append("")
         lines.append(f"Friction extension: level {fr['parameters_after'].get('friction_level', float('nan')):.3f}, "
-                     f"rings {fr['parameters_after'].get('friction_ring', float('nan')):.3f} (truth {FRICTION_LEVEL}, "
-                     f"{RING_SCALE}); speed residual {fr['residual_rms_before_rad_s']:.4f} -> "
-                     f"{fr['residual_rms_after_rad_s']:.4f} rad/s.")
+                     f"rings {fr['parameters_after'].get('friction_ring', float('nan')):.3f} "
+                     f"(truth: x{FRICTION_LEVEL} overall, rings x{RING_SCALE}); speed residual "
+                     f"{fr['residual_rms_before_rad_s']:.4f} -> {fr['residual_rms_after_rad_s']:.4f} rad/s.")
     md = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / "paper_lesson.json").write_text(json.dumps(doc, indent=1, default=float))

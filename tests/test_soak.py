@@ -70,7 +70,7 @@ def test_soak_one_hour_bounded_memory_no_lost_blocks(engine, tmp_path, overflow)
         reasons["jump"] += any("jumped" in w for w in r.warnings)
 
     node = Node(sink=HeadlessLog(tmp_path / "log", print_summary=False, parquet=False, fsync=False),
-                options=NodeOptions(overflow=overflow),
+                options=NodeOptions(overflow=overflow, diagnose_every_blocks=0),
                 hooks=NodeHooks(on_block=lambda b, it: qmax.__setitem__("n", max(qmax["n"], len(node.queue))),
                                 on_result=on_result))
     node.process(engine)

@@ -109,6 +109,9 @@ class DiagnosisInput:
     motored_op: CycleInputs | None = None
     motored_load_torque_nm: float | None = None
     wheel_learned: bool = True
+    # compression ratio of the model ripple the signal chain removed when it learned the wheel
+    # in the motored phase (from cranking, else the declared one); None: not learned there
+    wheel_reference_cr: float | None = None
 
     @property
     def has_motored(self) -> bool:
@@ -181,6 +184,18 @@ class Diagnoser:
             self.orders = ()
         else:
             self.orders = FULL_WHEEL_ORDERS if data.has_motored else FIRED_ONLY_WHEEL_ORDERS
+        # Chain mode: the wheel was learned in the motored phase against the nominal model's
+        # ripple, so whatever the nominal model gets wrong there (friction, heat transfer,
+        # compression ratio, torsion) was learned as wheel error and taken out of the fired
+        # trace too (360-degree periodic part). Each model variant therefore predicts the
+        # corrected trace with that contamination as it would be under its own hypothesis:
+        # omega_f(P) (1 + r_nom - r(P)), r = revolution-averaged relative motored ripple.
+        self.wheel_ref = None
+        if (wheel_mode == "chain" and data.wheel_learned and data.motored_op is not None
+                and data.wheel_reference_cr is not None):
+            self.wheel_ref = DiagModel(data.cfg, replace(data.motored_op, fired=False), 0.0)
+            self._rip_cache: dict[tuple, np.ndarray] = {}
+            self._rip_nominal = self._motored_ripple(Params(1.0, 1.0, compression_ratio=data.wheel_reference_cr))
         self.mot_model = None
         self.sigma_m = None
         self.sigma_tm = None
@@ -208,7 +223,7 @@ class Diagnoser:
         d = self.d
         P = spec.build(x)
         yf, ym = self._halves(half)
-        mf, tf = self.model.omega(P)
+        mf, tf = self.fired_omega(P)
         orders = self.orders if orders is None else orders
         W = self._basis(orders)
         sf = self.sigma / self.trace_w
@@ -233,6 +248,33 @@ class Diagnoser:
             r = b
         r = np.concatenate([r, np.asarray(tail, dtype=float)])
         return (r, coef) if return_coef else r
+
+    def _motored_ripple(self, P: Params) -> np.ndarray:
+        """Revolution-averaged relative motored ripple of hypothesis P (720 points)."""
+        from .model import apply_torsion
+
+        cr = P.compression_ratio or self.d.cfg.engine.compression_ratio
+        key = (round(cr, 12), round(P.cf_heat, 12), tuple(sorted((k, round(v, 12)) for k, v in P.friction.items())),
+               None if P.torsion is None else tuple(round(v, 12) for v in P.torsion))
+        r = self._rip_cache.get(key)
+        if r is None:
+            c = self.wheel_ref.crank(replace(P, compression_ratio=cr, per_cylinder=None, misfire=None))
+            om = np.asarray(c.omega_rad_s, dtype=float)
+            if P.torsion is not None:
+                om = apply_torsion(om, self.wheel_ref.op.speed_rpm, self.wheel_ref.j1, self.wheel_ref.j2, *P.torsion)
+            rel = om / om.mean() - 1.0
+            r = np.tile(0.5 * (rel[:360] + rel[360:]), 2)
+            if len(self._rip_cache) > 256:
+                self._rip_cache.clear()
+            self._rip_cache[key] = r
+        return r
+
+    def fired_omega(self, P: Params) -> tuple[np.ndarray, float]:
+        """(fired trace as the chain reports it under hypothesis P, balancing load torque)."""
+        mf, tf = self.model.omega(P)
+        if self.wheel_ref is not None:
+            mf = mf * (1.0 + self._rip_nominal - self._motored_ripple(P))
+        return mf, tf
 
     def _basis(self, orders) -> np.ndarray:
         key = tuple(orders)
@@ -260,7 +302,7 @@ class Diagnoser:
 
     def trace_after(self, spec: Spec, x: np.ndarray, orders=None) -> np.ndarray:
         """Fired model trace including the identified wheel pattern (for residual plots)."""
-        mf, _ = self.model.omega(spec.build(x))
+        mf, _ = self.fired_omega(spec.build(x))
         _, c = self.residual(spec, x, "all", orders=orders, return_coef=True)
         W = self._basis(self.orders if orders is None else orders)
         return mf * (1.0 + W @ c) if W.shape[1] else mf
@@ -579,7 +621,8 @@ def _halves(blocks):
 
 
 def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,
-                      op: CycleInputs | None = None, wheel_mode: str = "chain", wheel_learned: bool = True) -> dict:
+                      op: CycleInputs | None = None, wheel_mode: str = "chain", wheel_learned: bool = True,
+                      wheel_reference_cr: float | None = None) -> dict:
     """Diagnosis from analysis segments (``monitor.analysis.Segment``)."""
     from ..analysis import inputs_from_op
     from ..identify.cranking import cycle_mean_speed_rpm
@@ -601,7 +644,8 @@ def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, m
     cb = np.concatenate([np.full(len(bl.cycle_omega_rad_s), i) for i, bl in enumerate(blocks)])
     data = DiagnosisInput(cfg=cfg, op=op, trace_a=a, trace_b=b, trace_all=all_, smoothing_lambda=lam,
                           load_torque_nm=fired_segment.op.load_torque_nm, cycles=cycles, cycle_t_s=t,
-                          cycle_block=cb, wheel_learned=wheel_learned)
+                          cycle_block=cb, wheel_learned=wheel_learned,
+                          wheel_reference_cr=wheel_reference_cr if wheel_learned else None)
     if motored_segment is not None and len(motored_segment.blocks) >= 2:
         ma, mb, mall, mlam = _halves(motored_segment.blocks)
         data.motored_a, data.motored_b, data.motored_all, data.motored_lambda = ma, mb, mall, mlam

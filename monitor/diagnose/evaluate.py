@@ -69,6 +69,41 @@ def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: fl
     return {"cause": cause, "hidden": hidden, "speed_rpm": speed_rpm, "load": load, "seed": seed}
 
 
+def fired_truth(path: Path) -> list[dict]:
+    """Per-cylinder combustion truth of the recording's fired phase (``/truth/phase``)."""
+    from replay.mcap_io import read_recording
+
+    rec = read_recording(path)
+    for t in rec.truth:
+        if t.subtopic == "phase" and t.data.get("mode") == "fired":
+            return list(t.data["cylinders"])
+    raise ValueError(f"{path}: no fired-phase truth")
+
+
+def parameter_error(params: dict, truth: list[dict]) -> float:
+    """RMS over cylinders and over (m, duration) of the relative error of a finding's
+    combustion parameters against the truth; shared parameters count for every cylinder,
+    per-cylinder ones (``form_factor_k``) for their own."""
+    errs = []
+    for k, t in enumerate(truth, start=1):
+        for name in ("form_factor", "duration_deg"):
+            v = params.get(f"{name}_{k}", params.get(name))
+            if v is None or t.get(name) is None:
+                continue
+            errs.append((float(v) / float(t[name]) - 1.0) ** 2)
+    return float(sum(errs) / len(errs)) ** 0.5 if errs else float("nan")
+
+
+def gain_of(finding: dict, truth: list[dict]) -> dict:
+    """Measured gain of one finding: residual RMS and parameter error before and after."""
+    eb = parameter_error(finding["parameters_before"], truth)
+    ea = parameter_error(finding["parameters_after"], truth)
+    return {"cause": finding["cause"], "rms_before": finding["residual_rms_before_rad_s"],
+            "rms_after": finding["residual_rms_after_rad_s"], "param_err_before": eb, "param_err_after": ea,
+            "residual_lower": finding["residual_rms_after_rad_s"] < finding["residual_rms_before_rad_s"],
+            "params_closer": ea < eb}
+
+
 def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES) -> dict:
     from monitor.diagnose.run import diagnose_recording, public_json
 
@@ -82,14 +117,19 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES) -> dict:
         path = out / f"hidden_{i:03d}.mcap"
         t0 = time.perf_counter()
         truth = make_recording(path, cause, s, sp, ld)
+        gain = None
         try:
             res = public_json(diagnose_recording(path))
             verdict = res["verdict"]
             err = None
+            f = next((f for f in res["findings"] if f["cause"] == cause), None)
+            if f is not None and cause != "none":
+                gain = gain_of(f, fired_truth(path))
         except Exception as exc:  # noqa: BLE001 - reported in the table
             verdict, err, res = "error", f"{type(exc).__name__}: {exc}", {}
         row = truth | {"verdict": verdict, "error": err, "wall_time_s": time.perf_counter() - t0,
-                       "top": [(f["cause"], round(f["score"], 3)) for f in res.get("findings", [])[:3]]}
+                       "top": [(f["cause"], round(f["score"], 3)) for f in res.get("findings", [])[:3]],
+                       "gain": gain}
         rows.append(row)
         print(json.dumps(row), flush=True)
         path.unlink(missing_ok=True)
@@ -103,6 +143,24 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES) -> dict:
     lines = ["| hidden \\ verdict | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
     for c in causes:
         lines.append(f"| {c} | " + " | ".join(str(table[c][v]) for v in labels) + " |")
+    lines += ["", "Measured gain of the hidden cause's extension where the verdict named it (residual RMS "
+              "and rms relative error of m and duration against the bench truth, before -> after):", "",
+              "| hidden cause | named | residual lower | parameters closer | median param. error before -> after |",
+              "|---|---|---|---|---|"]
+    for c in causes:
+        if c == "none":
+            continue
+        named = [r for r in rows if r["cause"] == c and r["verdict"] == c and r.get("gain")]
+        lower = sum(r["gain"]["residual_lower"] for r in named)
+        closer = sum(r["gain"]["params_closer"] for r in named)
+        if named:
+            eb = sorted(r["gain"]["param_err_before"] for r in named)[len(named) // 2]
+            ea = sorted(r["gain"]["param_err_after"] for r in named)[len(named) // 2]
+            med = f"{100 * eb:.1f} % -> {100 * ea:.1f} %"
+        else:
+            med = "-"
+        lines.append(f"| {c} | {len(named)}/{table[c][c] + sum(table[c][v] for v in labels if v != c)} | "
+                     f"{lower}/{len(named)} | {closer}/{len(named)} | {med} |")
     (out / "confusion.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"correct {correct}/{n}")

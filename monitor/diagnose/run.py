@@ -30,6 +30,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     opts = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
     segs, _ = segment_events(cfg, rec.events, opts)
     wheel = {"mode": wheel_mode}
+    cr = None
     if wheel_mode == "chain":
         from ..analysis import inputs_from_op, learn_wheel_errors
         from ..identify.cranking import fit_compression_ratio
@@ -52,7 +53,8 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     motored = [s for s in segs if s.mode == "motored" and len(s.blocks) >= 2]
     res = diagnose_segments(cfg, fired, crank[0] if crank else None,
                             max(motored, key=lambda s: len(s.blocks)) if motored else None, wheel_mode=wheel_mode,
-                            wheel_learned=bool(wheel.get("learned")) if wheel_mode == "chain" else True)
+                            wheel_learned=bool(wheel.get("learned")) if wheel_mode == "chain" else True,
+                            wheel_reference_cr=cr if wheel_mode == "chain" else None)
     res["wheel"] = wheel
     res["recording"] = str(path)
     res["wall_time_s"] = time.perf_counter() - t0
