@@ -543,6 +543,7 @@ class Node:
         self._wheel_wanted: int | None = None   # op_id waiting for a reference (speed from its first block)
         self._wheel_lock = threading.Lock()
         self.wheel_phases = 0
+        self._wheel_reference_cr: float | None = None  # CR of the model ripple the wheel was learned against
         self._lock = threading.Lock()
         self.summary_table = RunningSummary()
         self.latency = _Latency()
@@ -836,6 +837,7 @@ class Node:
         self.chain.set_reference_ripple(rip)
         self.chain.set_learning(True)
         self.wheel_phases += 1
+        self._wheel_reference_cr = float(cr)
         self.event("info", f"wheel learning on (operating point {op_id}): model ripple at {speed:.0f} rpm, "
                    f"compression ratio {cr:.3f}" + ("" if waited else " (cranking fits still pending)"))
 
@@ -917,7 +919,8 @@ class Node:
                                  cranking=phases.get("cranking", (None, []))[1],
                                  cranking_op=phases.get("cranking", (None, []))[0],
                                  motored=phases.get("motored", (None, []))[1],
-                                 motored_op=phases.get("motored", (None, []))[0], t_due=due.t_ready)
+                                 motored_op=phases.get("motored", (None, []))[0], t_due=due.t_ready,
+                                 wheel_reference_cr=self._wheel_reference_cr)
         if self.diagnosis.submit(snap):
             self._diag_index += 1
             with self._lock:

@@ -54,6 +54,7 @@ class DiagnosisSnapshot:
     motored: list = field(default_factory=list)
     motored_op: OperatingPoint | None = None
     t_due: float = 0.0
+    wheel_reference_cr: float | None = None  # CR of the model ripple the node learned the wheel against
 
     @property
     def wheel_learned(self) -> bool:
@@ -69,7 +70,8 @@ def diagnose_blocks(s: DiagnosisSnapshot) -> dict:
     crank = Segment(s.cranking_op or OperatingPoint(mode="cranking"), blocks=list(s.cranking)) if s.cranking else None
     mot = Segment(s.motored_op or OperatingPoint(mode="motored"), blocks=list(s.motored)) \
         if len(s.motored) >= 2 else None
-    return engine.diagnose_segments(s.cfg, fired, crank, mot, wheel_mode="chain", wheel_learned=s.wheel_learned)
+    return engine.diagnose_segments(s.cfg, fired, crank, mot, wheel_mode="chain", wheel_learned=s.wheel_learned,
+                                    wheel_reference_cr=s.wheel_reference_cr)
 
 
 def _base(s: DiagnosisSnapshot) -> dict:
