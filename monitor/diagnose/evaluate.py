@@ -101,7 +101,59 @@ def gain_of(finding: dict, truth: list[dict]) -> dict:
     return {"cause": finding["cause"], "rms_before": finding["residual_rms_before_rad_s"],
             "rms_after": finding["residual_rms_after_rad_s"], "param_err_before": eb, "param_err_after": ea,
             "residual_lower": finding["residual_rms_after_rad_s"] < finding["residual_rms_before_rad_s"],
-            "params_closer": ea < eb}
+            "params_closer": _closer(eb, ea)}
+
+
+#: parameter errors within this (absolute, relative units) count as unchanged
+PARAM_ERR_SAME = 1e-3
+
+
+def _closer(before: float, after: float):
+    """True / False / "same" (within PARAM_ERR_SAME) / None (no m, duration after)."""
+    if not (before == before and after == after):
+        return None
+    if abs(after - before) <= PARAM_ERR_SAME:
+        return "same"
+    return after < before
+
+
+def summarize(rows: list[dict], causes=CAUSES) -> tuple[dict, list[str]]:
+    """Confusion table and gain table (markdown lines) of evaluation rows."""
+    labels = list(causes) + ["error"]
+    table = {c: {v: 0 for v in labels} for c in causes}
+    for r in rows:
+        table[r["cause"]][r["verdict"] if r["verdict"] in labels else "error"] += 1
+    correct = sum(table[c][c] for c in causes)
+    n = len(rows)
+    result = {"n": n, "correct": correct, "accuracy": correct / max(n, 1), "confusion": table, "rows": rows}
+    lines = ["| hidden \\ verdict | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    for c in causes:
+        lines.append(f"| {c} | " + " | ".join(str(table[c][v]) for v in labels) + " |")
+    lines += ["", "Measured gain of the hidden cause's extension where the verdict named it (residual RMS "
+              "and rms relative error of m and duration against the bench truth, before -> after):", "",
+              "| hidden cause | named | residual lower | parameters closer (by > 0.1 %) | median param. error before -> after |",
+              "|---|---|---|---|---|"]
+    for c in causes:
+        if c == "none":
+            continue
+        named = [r for r in rows if r["cause"] == c and r["verdict"] == c and r.get("gain")]
+        for r in named:
+            r["gain"]["params_closer"] = _closer(r["gain"]["param_err_before"], r["gain"]["param_err_after"])
+        lower = sum(r["gain"]["residual_lower"] for r in named)
+        with_p = [r for r in named if r["gain"]["params_closer"] is not None]
+        closer = sum(r["gain"]["params_closer"] is True for r in with_p)
+        same = sum(r["gain"]["params_closer"] == "same" for r in with_p)
+        if with_p:
+            eb = sorted(r["gain"]["param_err_before"] for r in with_p)[len(with_p) // 2]
+            ea = sorted(r["gain"]["param_err_after"] for r in with_p)[len(with_p) // 2]
+            med = f"{100 * eb:.1f} % -> {100 * ea:.1f} %"
+        else:
+            med = "-"
+        closer_txt = (f"{closer}/{len(with_p)}" + (f" ({same} unchanged)" if same else "")) if with_p \
+            else "n/a (no m, duration in the extension)"
+        lines.append(f"| {c} | {len(named)}/{table[c][c] + sum(table[c][v] for v in labels if v != c)} | "
+                     f"{lower}/{len(named)} | {closer_txt} | {med} |")
+    return result, lines
 
 
 def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES) -> dict:
@@ -133,37 +185,11 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES) -> dict:
         rows.append(row)
         print(json.dumps(row), flush=True)
         path.unlink(missing_ok=True)
-    labels = list(causes) + ["error"]
-    table = {c: {v: 0 for v in labels} for c in causes}
-    for r in rows:
-        table[r["cause"]][r["verdict"] if r["verdict"] in labels else "error"] += 1
-    correct = sum(table[c][c] for c in causes)
-    result = {"n": n, "correct": correct, "accuracy": correct / max(n, 1), "confusion": table, "rows": rows}
+    result, lines = summarize(rows, causes)
     (out / "confusion.json").write_text(json.dumps(result, indent=1))
-    lines = ["| hidden \\ verdict | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
-    for c in causes:
-        lines.append(f"| {c} | " + " | ".join(str(table[c][v]) for v in labels) + " |")
-    lines += ["", "Measured gain of the hidden cause's extension where the verdict named it (residual RMS "
-              "and rms relative error of m and duration against the bench truth, before -> after):", "",
-              "| hidden cause | named | residual lower | parameters closer | median param. error before -> after |",
-              "|---|---|---|---|---|"]
-    for c in causes:
-        if c == "none":
-            continue
-        named = [r for r in rows if r["cause"] == c and r["verdict"] == c and r.get("gain")]
-        lower = sum(r["gain"]["residual_lower"] for r in named)
-        closer = sum(r["gain"]["params_closer"] for r in named)
-        if named:
-            eb = sorted(r["gain"]["param_err_before"] for r in named)[len(named) // 2]
-            ea = sorted(r["gain"]["param_err_after"] for r in named)[len(named) // 2]
-            med = f"{100 * eb:.1f} % -> {100 * ea:.1f} %"
-        else:
-            med = "-"
-        lines.append(f"| {c} | {len(named)}/{table[c][c] + sum(table[c][v] for v in labels if v != c)} | "
-                     f"{lower}/{len(named)} | {closer}/{len(named)} | {med} |")
     (out / "confusion.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    print(f"correct {correct}/{n}")
+    print(f"correct {result['correct']}/{result['n']}")
     return result
 
 

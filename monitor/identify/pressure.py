@@ -127,14 +127,15 @@ EXTRA_PRESSURE_PARAMS = {"soc_deg_atdc": 15.0, "intake_pressure_pa": 0.5, "compr
 def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *, tdc_shift_deg: float = 0.0,
                  options: ModelOptions | None = None, start: dict | None = None,
                  rel_bounds: dict | None = None, free: tuple[str, ...] = (),
-                 offset_start: str = "zero") -> PressureFit:
+                 offset_start: str = "zero", offset_box_pa: float = 5e5) -> PressureFit:
     """Wiebe m, duration, CF_alpha_w and sensor offset from a fired pressure trace.
 
     ``free``: further parameters from :data:`EXTRA_PRESSURE_PARAMS` (start of combustion
     [deg ATDC], box +-15 deg; intake pressure [Pa], box +-50 %; compression ratio, +-15 %), started at ``inputs``' values
     (SOC: ignition + delay when ``inputs.soc_deg_atdc`` is None). ``offset_start``: "zero"
     (a pegged or nearly pegged trace) or "median" (an unpegged sensor: start at the median
-    difference between the measured and the start model's pressure, box +-5 bar around it).
+    difference between the measured and the start model's pressure); the offset's box is
+    +-``offset_box_pa`` around its start.
     """
     bad = [f for f in free if f not in EXTRA_PRESSURE_PARAMS]
     if bad:
@@ -157,8 +158,11 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
     x0 = [start.get("form_factor", m0), start.get("duration_deg", d0), start.get("cf_heat", 1.0),
           start.get("offset_pa", off0)]
     rb = {"form_factor": 0.4, "duration_deg": 0.1, "cf_heat": 0.4, **(rel_bounds or {})}
-    lo = [x0[0] * (1 - rb["form_factor"]), x0[1] * (1 - rb["duration_deg"]), x0[2] * (1 - rb["cf_heat"]), x0[3] - 5e5]
-    hi = [x0[0] * (1 + rb["form_factor"]), x0[1] * (1 + rb["duration_deg"]), x0[2] * (1 + rb["cf_heat"]), x0[3] + 5e5]
+    if not offset_box_pa > 0:
+        raise ValueError(f"offset_box_pa must be > 0, got {offset_box_pa!r}")
+    ob = float(offset_box_pa)
+    lo = [x0[0] * (1 - rb["form_factor"]), x0[1] * (1 - rb["duration_deg"]), x0[2] * (1 - rb["cf_heat"]), x0[3] - ob]
+    hi = [x0[0] * (1 + rb["form_factor"]), x0[1] * (1 + rb["duration_deg"]), x0[2] * (1 + rb["cf_heat"]), x0[3] + ob]
     scale = [x0[0], x0[1], x0[2], 1e4]
     for f in free:
         if f == "soc_deg_atdc":

@@ -44,10 +44,13 @@ __all__ = ["REAL_REL_BOUNDS", "PointStudy", "measured_imep_pa", "pressure_refere
            "fuel_for"]
 
 #: relative half-widths of the boxes on the real engine (see the module docstring); SOC +-deg
-REAL_REL_BOUNDS = {"form_factor": 0.6, "duration_deg": 0.5, "cf_heat": 0.8, "soc_deg_atdc": 25.0,
+REAL_REL_BOUNDS = {"form_factor": 0.6, "duration_deg": 0.7, "cf_heat": 0.8, "soc_deg_atdc": 25.0,
                    "intake_pressure_pa": 0.75}
 #: start values where no correlation applies: SOC (magneto ~20-25 deg BTDC plus delay), CF
 SOC_START_DEG_ATDC = -15.0
+#: the sensor offset's box around its start (median of measured minus start model): the start
+#: model's intake pressure may be far off at part load, so the median is a rough start
+OFFSET_BOX_PA = 20e5
 CF_START = 1.5
 INTAKE_TEMPERATURE_K = 305.0
 #: share of the engine file's flywheel entry (flywheel + fan + magneto + generator rotor) taken
@@ -94,7 +97,8 @@ def pressure_reference(cfg: EngineConfig, rec, gain_bar_per_v: float, *, lambda_
     inp = CycleInputs(speed_rpm=rpm, soc_deg_atdc=SOC_START_DEG_ATDC, intake_temperature_k=INTAKE_TEMPERATURE_K,
                       lambda_=lambda_)
     pf = fit_pressure(cfg, PressureTrace(np.mod(a, 720.0), p), inp, free=("soc_deg_atdc", "intake_pressure_pa"),
-                      offset_start="median", rel_bounds=REAL_REL_BOUNDS, start={"cf_heat": CF_START})
+                      offset_start="median", rel_bounds=REAL_REL_BOUNDS, start={"cf_heat": CF_START},
+                      offset_box_pa=OFFSET_BOX_PA)
     from ..engine.cylinder import CycleModel, ModelOptions
 
     res = CycleModel(cfg, ModelOptions(tol_rel=1e-7)).run(replace(
@@ -103,8 +107,7 @@ def pressure_reference(cfg: EngineConfig, rec, gain_bar_per_v: float, *, lambda_
     if free_compression_ratio:
         pc = fit_pressure(cfg, PressureTrace(np.mod(a, 720.0), p), inp,
                           free=("soc_deg_atdc", "intake_pressure_pa", "compression_ratio"), offset_start="median",
-                          rel_bounds=REAL_REL_BOUNDS,
-                          start={"cf_heat": CF_START})
+                          rel_bounds=REAL_REL_BOUNDS, start={"cf_heat": CF_START}, offset_box_pa=OFFSET_BOX_PA)
         cr_free = {"form_factor": pc.form_factor, "duration_deg": pc.duration_deg, "cf_heat": pc.cf_heat, **pc.extra,
                    "residual_rms_pa": pc.fit.residual_rms * 1e5, "active_bounds": pc.fit.active_bounds}
     return {"source": rec.source, "cycles": n, "cr_free": cr_free, "speed_rpm": rpm, "form_factor": pf.form_factor,
@@ -154,6 +157,7 @@ def _speed_fit(cfg, trace: IntervalTrace, op: CycleInputs):
     opr = IntervalOperator(trace.start_deg, trace.end_deg)
     meas = opr.to_grid(trace.omega_rad_s)
     rb = {k: REAL_REL_BOUNDS[k] for k in ("form_factor", "duration_deg", "cf_heat")}
+    rb["duration_deg"] = min(rb["duration_deg"], 0.5)  # the speed fit keeps +-50 %: SOC + duration < EVO
     sf = fit_speed(cfg, meas, op, measurement=opr, options=SpeedFitOptions(rel_bounds=rb),
                    reference={"cf_heat": CF_START}, start={"cf_heat": CF_START})
     return sf, meas, opr
