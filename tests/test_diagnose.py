@@ -4,8 +4,10 @@ The hidden effect of each recording is drawn by ``monitor.diagnose.evaluate.draw
 from a seeded generator the diagnosis never sees, on top of the usual imperfections
 (quantisation, 10 ns jitter, 0.01 deg tooth errors, 1e-4 run-out, 3 % COV). The full
 set (every cause at two operating points) is slow and runs with ``make test-slow``;
-heat_transfer is a known failure today (strict xfail: the diagnosis names another cause
-or none; see the README's confusion table), and so is the misfire gain at 3000 rpm.
+heat_transfer at part load is a known failure today (strict xfail: the diagnosis names
+another cause or none; see the README's confusion table), and so is the misfire gain at
+3000 rpm. Every named cause's extension must lower the residual, and (except the causes in
+``NO_PARAMETER_GAIN``) bring m and duration closer to the bench truth.
 """
 import math
 import random
@@ -13,7 +15,7 @@ import random
 import numpy as np
 import pytest
 
-from monitor.diagnose.evaluate import make_recording
+from monitor.diagnose.evaluate import fired_truth, gain_of, make_recording
 from monitor.diagnose.model import apply_torsion, split_inertia, torsion_transfer
 from monitor.diagnose.run import diagnose_recording
 from monitor.diagnose.signatures import cycle_misfire_events, load_ripple_line, order_spectrum
@@ -71,6 +73,7 @@ def _diagnose(tmp_path, cause, seed, speed, load):
     path = tmp_path / f"{cause}.mcap"
     truth = make_recording(path, cause, seed, speed, load)
     res = diagnose_recording(path)
+    truth["cylinders"] = fired_truth(path)
     return truth, res
 
 
@@ -87,11 +90,18 @@ def test_hidden_effect_default_set(tmp_path, cause):
                           "residual_rms_after_rad_s", "parameters_before", "parameters_after"}
 
 
-KNOWN_FAILURES = {"heat_transfer"}
+# a CF change at part load is not told apart from combustion and friction (README, diagnosis)
+KNOWN_FAILURES = {("heat_transfer", 2500.0)}
 # named correctly, but the extension's gain is not shown: excluding the misfiring cycles
 # leaves the dyno's speed recovery after each misfire in the other cycles, and at 3000 rpm
 # WOT the base model fits that cleaned average worse than the contaminated one
 KNOWN_GAIN_FAILURES = {("misfire", 3000.0)}
+# combustion parameters not closer to the truth after the extension (measured, README gain
+# table): misfire (cleaned average, see above); tooth pitch and run-out, which are drawn
+# without a motored phase: the wheel is not learned, its even orders are inseparable from
+# an I4's combustion and bias m and duration by 35-40 %, which the odd-order wheel extension
+# cannot undo; load ripple has no m/duration in its (cycle-resolved) extension
+NO_PARAMETER_GAIN = {"misfire", "tooth_pitch", "runout", "load_ripple"}
 ALL = ["none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
        "tooth_pitch", "runout", "load_ripple", "heat_transfer"]
 
@@ -100,9 +110,9 @@ ALL = ["none", "torsional_flexibility", "friction", "compression_ratio", "cylind
 @pytest.mark.parametrize("op", [(3000.0, 1.0), (2500.0, 0.8)], ids=["3000rpm_wot", "2500rpm_part"])
 @pytest.mark.parametrize("cause", ALL)
 def test_hidden_effect_every_cause(tmp_path, cause, op, request):
-    if cause in KNOWN_FAILURES:
-        request.applymarker(pytest.mark.xfail(strict=True, reason="a heat-transfer change is not told apart "
-                                              "from combustion and friction yet (README, diagnosis)"))
+    if (cause, op[0]) in KNOWN_FAILURES:
+        request.applymarker(pytest.mark.xfail(strict=True, reason="a heat-transfer change at part load is not "
+                                              "told apart from combustion and friction yet (README, diagnosis)"))
     seed = random.Random(f"{cause}{op}").randrange(1 << 30)
     truth, res = _diagnose(tmp_path, cause, seed, *op)
     assert res["verdict"] == cause, (truth, [(f["cause"], round(f["score"], 2)) for f in res["findings"][:4]])
@@ -112,3 +122,8 @@ def test_hidden_effect_every_cause(tmp_path, cause, op, request):
         if not gain and (cause, op[0]) in KNOWN_GAIN_FAILURES:
             pytest.xfail("misfire gain not shown at 3000 rpm WOT (see KNOWN_GAIN_FAILURES)")
         assert gain, (f["residual_rms_before_rad_s"], f["residual_rms_after_rad_s"])
+        if cause not in NO_PARAMETER_GAIN:
+            g = gain_of(f, truth["cylinders"])
+            # closer to the bench truth than before the extension; "unchanged" (within 0.1 %)
+            # passes only when the base fit was already within 1 % of the truth
+            assert g["params_closer"] is True or (g["params_closer"] == "same" and g["param_err_before"] < 0.01), g

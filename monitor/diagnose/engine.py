@@ -194,8 +194,13 @@ class Diagnoser:
         if (wheel_mode == "chain" and data.wheel_learned and data.motored_op is not None
                 and data.wheel_reference_cr is not None):
             self.wheel_ref = DiagModel(data.cfg, replace(data.motored_op, fired=False), 0.0)
-            self._rip_cache: dict[tuple, np.ndarray] = {}
-            self._rip_nominal = self._motored_ripple(Params(1.0, 1.0, compression_ratio=data.wheel_reference_cr))
+            self._rip_cache: dict[tuple, tuple[np.ndarray, float]] = {}
+            self._rip_nominal = self._motored_ripple(Params(1.0, 1.0, compression_ratio=data.wheel_reference_cr))[0]
+        # the motored phase's measured drive torque: friction and heat loss differ there (no
+        # combustion, lower speed), which tells a friction change from a heat-transfer change
+        self.sigma_tm_chain = None
+        if self.wheel_ref is not None and data.motored_load_torque_nm is not None:
+            self.sigma_tm_chain = max(TORQUE_SIGMA_MIN_NM, TORQUE_SIGMA_REL * abs(data.motored_load_torque_nm))
         self.mot_model = None
         self.sigma_m = None
         self.sigma_tm = None
@@ -231,6 +236,8 @@ class Diagnoser:
         tail = []
         if self.sigma_t is not None:
             tail.append((d.load_torque_nm - tf) / self.sigma_t)
+        if self.sigma_tm_chain is not None:
+            tail.append((d.motored_load_torque_nm - self._motored_ripple(P)[1]) / self.sigma_tm_chain)
         if ym is not None:
             mm, tm = self.mot_model.omega(P)
             blocks_a.append((mm / self.sigma_m)[:, None] * W)
@@ -249,8 +256,9 @@ class Diagnoser:
         r = np.concatenate([r, np.asarray(tail, dtype=float)])
         return (r, coef) if return_coef else r
 
-    def _motored_ripple(self, P: Params) -> np.ndarray:
-        """Revolution-averaged relative motored ripple of hypothesis P (720 points)."""
+    def _motored_ripple(self, P: Params) -> tuple[np.ndarray, float]:
+        """Revolution-averaged relative motored ripple of hypothesis P (720 points) and the
+        motored phase's balancing torque under P."""
         from .model import apply_torsion
 
         cr = P.compression_ratio or self.d.cfg.engine.compression_ratio
@@ -263,7 +271,7 @@ class Diagnoser:
             if P.torsion is not None:
                 om = apply_torsion(om, self.wheel_ref.op.speed_rpm, self.wheel_ref.j1, self.wheel_ref.j2, *P.torsion)
             rel = om / om.mean() - 1.0
-            r = np.tile(0.5 * (rel[:360] + rel[360:]), 2)
+            r = (np.tile(0.5 * (rel[:360] + rel[360:]), 2), float(c.load_torque_nm))
             if len(self._rip_cache) > 256:
                 self._rip_cache.clear()
             self._rip_cache[key] = r
@@ -273,7 +281,7 @@ class Diagnoser:
         """(fired trace as the chain reports it under hypothesis P, balancing load torque)."""
         mf, tf = self.model.omega(P)
         if self.wheel_ref is not None:
-            mf = mf * (1.0 + self._rip_nominal - self._motored_ripple(P))
+            mf = mf * (1.0 + self._rip_nominal - self._motored_ripple(P)[0])
         return mf, tf
 
     def _basis(self, orders) -> np.ndarray:
