@@ -115,16 +115,29 @@ def table_md(results: list[dict]) -> str:
     rows = []
     for r in results:
         pm, ps, s, d = r["pressure_mean"], r["pressure_spread"], r["speed"], r["diagnosis"]
+        # "*": on a bound of its box in at least one record's pressure fit / in the speed fit
+        pb = {k for p in r["pressure_records"] for k in p["active_bounds"]}
+        sb = {k.rsplit("_", 1)[0] for k in s["active_bounds"]}
+
+        def fp(key, val, fmt, _b=pb):
+            return f"{val:{fmt}}" + ("*" if key in _b else "")
+
+        def fs(key, val, fmt, _b=sb):
+            return f"{val:{fmt}}" + ("*" if key in _b else "")
         before = d["findings"][0]["residual_rms_before_rad_s"] if d and d["findings"] else float("nan")
         after = d["findings"][0]["residual_rms_after_rad_s"] if d and d["findings"] else float("nan")
         rows.append(
-            f"| {r['name']} | {r['cycles']} | {pm['form_factor']:.2f} ± {ps['form_factor']:.2f} | {s['form_factor']:.2f} | "
-            f"{pm['duration_deg']:.1f} ± {ps['duration_deg']:.1f} | {s['duration_deg']:.1f} | "
-            f"{pm['cf_heat']:.2f} ± {ps['cf_heat']:.2f} | {s['cf_heat']:.2f} | {pm['soc_deg_atdc']:.1f} | "
-            f"{pm['intake_pressure_pa'] / 1e5:.2f} | {pm['imep_measured_pa'] / 1e5:.2f} / {pm['imep_model_pa'] / 1e5:.2f} / "
+            f"| {r['name']} | {r['cycles']} | {fp('form_factor', pm['form_factor'], '.2f')} ± {ps['form_factor']:.2f} | "
+            f"{fs('form_factor', s['form_factor'], '.2f')} | "
+            f"{fp('duration_deg', pm['duration_deg'], '.1f')} ± {ps['duration_deg']:.1f} | "
+            f"{fs('duration_deg', s['duration_deg'], '.1f')} | "
+            f"{fp('cf_heat', pm['cf_heat'], '.2f')} ± {ps['cf_heat']:.2f} | {fs('cf_heat', s['cf_heat'], '.2f')} | "
+            f"{fp('soc_deg_atdc', pm['soc_deg_atdc'], '.1f')} | "
+            f"{fp('intake_pressure_pa', pm['intake_pressure_pa'] / 1e5, '.2f')} | "
+            f"{pm['imep_measured_pa'] / 1e5:.2f} / {pm['imep_model_pa'] / 1e5:.2f} / "
             f"{s['imep_pa'] / 1e5:.2f} | {pm['residual_rms_pa'] / 1e5:.2f} | {s['residual_rms_rad_s']:.2f} "
             f"({s['noise_rad_s']:.2f}) | {before:.2f} -> {after:.2f} | {d['verdict'] if d else '-'} |")
-    return head + "\n".join(rows) + "\n"
+    return head + "\n".join(rows) + "\n\n* on a bound of its box (pressure: in at least one record).\n"
 
 
 def plot(studies: dict, path: Path) -> None:

@@ -920,7 +920,8 @@ class Node:
                                  cranking_op=phases.get("cranking", (None, []))[0],
                                  motored=phases.get("motored", (None, []))[1],
                                  motored_op=phases.get("motored", (None, []))[0], t_due=due.t_ready,
-                                 wheel_reference_cr=self._wheel_reference_cr)
+                                 # the contamination model needs the wheel learned in this one phase
+                                 wheel_reference_cr=self._wheel_reference_cr if self.wheel_phases == 1 else None)
         if self.diagnosis.submit(snap):
             self._diag_index += 1
             with self._lock:

@@ -347,16 +347,19 @@ class Diagnoser:
                                   per_cylinder=[(x[2 * k], x[2 * k + 1]) for k in range(n)]),
                  "per-cylinder Wiebe m and duration instead of shared ones"),
         ]
-        if self.wheel_mode == "chain":
+        # a run-out is first order: not separable from an engine that ripples at order 1 (n <= 2)
+        runout_free = abs(1.0 / (n / 2.0) - round(1.0 / (n / 2.0))) > 1e-9
+        if self.wheel_mode == "chain" and runout_free:
             out.append(Spec("runout", "runout", ["form_factor", "duration_deg", "runout_a", "runout_b"], [m, d, 0.0, 0.0],
                             [bm[0], bm[1], -0.01, -0.01], [bd[0], bd[1], 0.01, 0.01],
                             lambda x: Params(x[0], x[1], runout=(x[2], x[3])),
                             "first-order (once per revolution) relative speed error of the sensor wheel identified"))
+        if self.wheel_mode == "chain":
             nb = self.model.tooth_basis.shape[1]
             out.append(Spec("tooth_pitch", "tooth_pitch", ["form_factor", "duration_deg"] + [f"tooth_{i}" for i in range(nb)],
                             [m, d] + [0.0] * nb, [bm[0], bm[1]] + [-0.01] * nb, [bd[0], bd[1]] + [0.01] * nb,
                             lambda x: Params(x[0], x[1], tooth=np.asarray(x[2:])),
-                            "tooth-pitch pattern (360 deg periodic, odd and high orders) identified"))
+                            "tooth-pitch pattern (360 deg periodic, the orders the engine barely excites) identified"))
         if self.d.cranking_omega is None:
             out.append(Spec("compression_ratio", "compression_ratio", ["form_factor", "duration_deg", "compression_ratio"],
                             [m, d, cr0], [bm[0], bm[1], cr0 * 0.85], [bd[0], bd[1], cr0 * 1.15],
@@ -492,9 +495,9 @@ class Diagnoser:
         if any(k.startswith("tooth_") for k in spec.names):
             coef = np.asarray(x[2:])
             p["tooth_pattern_rms_rel"] = float(np.sqrt(np.mean((self.model.tooth_basis @ coef) ** 2)))
-            used = [q for q in FIRED_ONLY_WHEEL_ORDERS if q >= 3]
-            # random tooth errors spread over orders 2..29 alike; the basis sees 21 of the 28:
-            # scale to the whole-pattern equivalent
+            used = self.model.tooth_orders
+            # random tooth errors spread over orders 2..29 alike; the basis sees some of the 28
+            # (21 for an I4): scale to the whole-pattern equivalent
             p["tooth_rms_deg"] = tooth_rms_deg(coef, used) * math.sqrt(28.0 / len(used))
         if "log10_fn_hz" in p:
             p["torsion_natural_frequency_hz"] = 10 ** p.pop("log10_fn_hz")

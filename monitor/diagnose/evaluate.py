@@ -174,11 +174,11 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES) -> dict:
             res = public_json(diagnose_recording(path))
             verdict = res["verdict"]
             err = None
-            f = next((f for f in res["findings"] if f["cause"] == cause), None)
-            if f is not None and cause != "none":
-                gain = gain_of(f, fired_truth(path))
         except Exception as exc:  # noqa: BLE001 - reported in the table
             verdict, err, res = "error", f"{type(exc).__name__}: {exc}", {}
+        f = next((f for f in res.get("findings", []) if f["cause"] == cause), None)
+        if f is not None and cause != "none":
+            gain = gain_of(f, fired_truth(path))  # bookkeeping: an error here is ours, not the diagnosis'
         row = truth | {"verdict": verdict, "error": err, "wall_time_s": time.perf_counter() - t0,
                        "top": [(f["cause"], round(f["score"], 3)) for f in res.get("findings", [])[:3]],
                        "gain": gain}

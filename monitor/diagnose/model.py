@@ -102,7 +102,8 @@ class DiagModel:
         self.evaluations = 0
         phi = np.arange(720.0)
         self.phi = phi
-        self.tooth_basis = tooth_basis(phi)
+        self.tooth_orders = wheel_free_orders(self.n)
+        self.tooth_basis = tooth_basis(phi, n_cylinders=self.n)
         self.last_crank = None
 
     def pressure(self, m: float, d: float, cf: float, cr: float) -> np.ndarray:
@@ -175,10 +176,19 @@ def apply_torsion(omega: np.ndarray, speed_rpm: float, j1: float, j2: float, fn_
     return omega.mean() + np.fft.irfft(spec, omega.size)
 
 
-def tooth_basis(phi_deg: np.ndarray, max_order: int = 29) -> np.ndarray:
-    """Columns cos/sin of the 360-deg periodic orders a wheel error excites but a balanced
-    four-stroke engine barely does: odd orders 3..29 and even orders 16..28."""
-    orders = [q for q in range(3, max_order + 1) if q % 2 == 1 or q >= 16]
+def wheel_free_orders(n_cylinders: int = 4, max_order: int = 29, min_order: int = 3) -> list[int]:
+    """Crank orders (360-deg periodic) a wheel error excites but the engine's own ripple barely
+    does: those that are not a multiple of the firing order n/2 (a balanced n-cylinder
+    four-stroke ripples at k n/2), plus the high orders >= 16 where the engine content has
+    decayed. I4: odd orders and 16..28; a single cylinder excites every half order, so only
+    16..29 are left."""
+    f = n_cylinders / 2.0
+    return [q for q in range(min_order, max_order + 1) if abs(q / f - round(q / f)) > 1e-9 or q >= 16]
+
+
+def tooth_basis(phi_deg: np.ndarray, max_order: int = 29, n_cylinders: int = 4) -> np.ndarray:
+    """Columns cos/sin of :func:`wheel_free_orders` (default: a four-cylinder engine)."""
+    orders = wheel_free_orders(n_cylinders, max_order)
     cols = []
     for q in orders:
         a = np.radians(q * phi_deg)

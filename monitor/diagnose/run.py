@@ -48,13 +48,21 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
             segs3, _ = segment_events(cfg, rec.events, opts, wheel=est)
             if len(segs3) == len(segs):
                 segs = segs3
+            else:  # the corrected pass split the recording differently: use neither
+                wheel.update(learned=False, reason="the wheel-corrected pass found other segments")
     fired = _pick_fired(segs)
     crank = [s for s in segs if s.mode == "cranking" and s.blocks]
     motored = [s for s in segs if s.mode == "motored" and len(s.blocks) >= 2]
+    # the learning contamination is modelled from one motored phase: only when the wheel was
+    # learned in exactly that one (learn_wheel_errors learns in every motored phase with blocks)
+    learned_in = [s for s in segs if s.mode == "motored" and s.blocks]
+    ref_cr = cr if wheel_mode == "chain" and len(learned_in) == 1 and len(motored) == 1 else None
+    if wheel_mode == "chain" and wheel.get("learned") and ref_cr is None:
+        wheel["contamination_model"] = f"off: the wheel was learned in {len(learned_in)} motored phases"
     res = diagnose_segments(cfg, fired, crank[0] if crank else None,
                             max(motored, key=lambda s: len(s.blocks)) if motored else None, wheel_mode=wheel_mode,
                             wheel_learned=bool(wheel.get("learned")) if wheel_mode == "chain" else True,
-                            wheel_reference_cr=cr if wheel_mode == "chain" else None)
+                            wheel_reference_cr=ref_cr)
     res["wheel"] = wheel
     res["recording"] = str(path)
     res["wall_time_s"] = time.perf_counter() - t0

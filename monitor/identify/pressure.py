@@ -151,8 +151,9 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
     pm = trace.pressure_pa[mask]
     off0 = 0.0
     if offset_start == "median" and "offset_pa" not in start:
+        at_start = {k: start[k] for k in ("cf_heat", *EXTRA_PRESSURE_PARAMS) if k in start}
         p_start = model.run(replace(inputs, form_factor=start.get("form_factor", m0),
-                                    duration_deg=start.get("duration_deg", d0))).pressure_pa
+                                    duration_deg=start.get("duration_deg", d0), **at_start)).pressure_pa
         off0 = float(np.median(pm - model_pressure_at(p_start, a)))
     names = ["form_factor", "duration_deg", "cf_heat", "offset_pa"]
     x0 = [start.get("form_factor", m0), start.get("duration_deg", d0), start.get("cf_heat", 1.0),
@@ -193,16 +194,28 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
         n_model[0] += 1
         return model.run(inputs_at(x)).pressure_pa
 
+    evo = cfg.valves.exhaust_open_deg
+    soc_i = names.index("soc_deg_atdc") if "soc_deg_atdc" in names else None
+    soc_fixed = inputs.soc_deg_atdc if inputs.soc_deg_atdc is not None else \
+        -inputs.ignition_deg_btdc + cfg.model.ignition_delay_deg
+
+    def late_by(x) -> float:
+        """How far combustion would run past exhaust valve opening at x [deg] (> 0: refused)."""
+        soc = x[soc_i] if soc_i is not None else soc_fixed
+        return soc + x[1] - (evo - 0.5)
+
+    if late_by(x0) > 0:
+        raise ValueError(f"start values put the end of combustion {late_by(x0) + 0.5:.1f} deg after exhaust "
+                         f"valve opening ({evo} deg ATDC): shorten the duration or advance the start")
+
     def residual(x):
-        try:
-            p = pressure(x)
-        except ValueError as e:
-            # a point the model refuses (combustion still running at exhaust valve opening: an
-            # early/slow corner of the box): a large residual, so the solver rejects the step
-            if "exhaust valve opening" not in str(e):
-                raise
-            return np.full(pm.size, 1e3)
-        return (pm - (model_pressure_at(p, a) + x[3])) / 1e5
+        v = late_by(x)
+        if v > 0:
+            # a corner of the box the model refuses (combustion still running at exhaust
+            # valve opening): a residual that grows with the violation, so the solver
+            # steps back
+            return np.full(pm.size, 10.0 * (1.0 + v))
+        return (pm - (model_pressure_at(pressure(x), a) + x[3])) / 1e5
 
     r = fit(residual, x0, lo, hi, names, x_scale=scale, count_model=lambda: n_model[0])
     extra = {n: float(v) for n, v in zip(names[4:], r.x[4:])}

@@ -66,6 +66,7 @@ class IntervalTrace:
     cycle_speed_rpm: np.ndarray
     sources: list
     cycle_t_s: np.ndarray | None = None  # TDC time of each cycle; records laid end to end, 1 s apart
+    dropped_cycles: int = 0  # cycles of the mode left out because an interval was missing
 
     @property
     def mid_deg(self) -> np.ndarray:
@@ -91,12 +92,13 @@ def interval_trace(records, pitch_error: np.ndarray | None = None, *, mode: str 
     """Per-cycle interval speeds of the ``mode`` cycles of several imported records.
 
     ``records``: :class:`replay.daq_import.FileImport` (their track, maps and cycles);
-    ``pitch_error``: per first tooth (see :func:`mean_pitch_error`), None = uncorrected;
-    ``tdc_shift_deg``: true TDC minus the importer's TDC (0 when the engine file's tooth
-    angle is right). Only complete cycles whose 110 intervals are all present are used.
+    ``pitch_error``: per first tooth (see :func:`mean_pitch_error`; teeth without a value,
+    NaN, are taken as exact), None = uncorrected; ``tdc_shift_deg``: the importer's TDC angle
+    minus the true one (0 when the engine file's tooth angle is right). Only complete cycles
+    are used: those with every regular interval (the largest interval set any cycle has;
+    2 (n_teeth - 3) per cycle, one fewer when an interval straddles the cycle boundary).
     """
-    keys = None
-    rows, rpm, src, tt = [], [], [], []
+    cand = []
     t_file = 0.0
     for rec in records:
         nt = rec.track.wheel.n_teeth
@@ -112,22 +114,20 @@ def interval_trace(records, pitch_error: np.ndarray | None = None, *, mode: str 
                 rel0 = ti.mid_angle_deg - 0.5 * pitch - tdc
                 sel = (rel0 >= -1e-9) & (rel0 + pitch <= 720.0 + 1e-9)
                 k = np.round(rel0[sel] / pitch * 4.0).astype(np.int64)  # quarter-degree key
-                if keys is None:
-                    keys = k
-                if k.size != keys.size or np.any(k != keys):
-                    continue
-                rows.append(om_all[sel])
-                rpm.append(c.speed_rpm)
-                src.append(rec.source)
-                tt.append(t_file + c.tdc_position / rec.sample_rate_hz)
-                start = rel0[sel]
+                cand.append((tuple(k), om_all[sel], c.speed_rpm, rec.source,
+                             t_file + c.tdc_position / rec.sample_rate_hz, rel0[sel]))
         t_file += rec.n_samples / rec.sample_rate_hz + 1.0
-    if not rows:
-        raise ValueError(f"no complete {mode} cycle with all regular tooth intervals in the records")
-    start = np.asarray(start, dtype=float)
+    if not cand:
+        raise ValueError(f"no complete {mode} cycle with regular tooth intervals in the records")
+    # the complete interval set: the largest one seen (a cycle missing an interval is dropped)
+    full = max({c[0] for c in cand}, key=len)
+    use = [c for c in cand if c[0] == full]
+    rows, rpm, src, tt = [c[1] for c in use], [c[2] for c in use], [c[3] for c in use], [c[4] for c in use]
+    start = np.asarray(use[0][5], dtype=float)
+    pitch = records[0].track.wheel.pitch_deg
     return IntervalTrace(start_deg=start, end_deg=start + pitch, omega_cycles_rad_s=np.vstack(rows),
                          cycle_speed_rpm=np.asarray(rpm, dtype=float), sources=src,
-                         cycle_t_s=np.asarray(tt, dtype=float))
+                         cycle_t_s=np.asarray(tt, dtype=float), dropped_cycles=len(cand) - len(use))
 
 
 class IntervalOperator:

@@ -205,6 +205,34 @@ def study_point(cfg: EngineConfig, name: str, records, gain_bar_per_v: float, pi
                       omega_sim_rad_s=sf.omega_sim_rad_s, wall_time_s=time.perf_counter() - t0, notes=notes)
 
 
+def _interval_measurement(model, opr: IntervalOperator) -> None:
+    """Make a ``DiagModel`` see the model as the interval trace does: rigid (or torsional)
+    crank speed -> interval means -> wheel factors (run-out, tooth pattern) at the interval
+    mid angles -> the periodic spline to the 720 grid (the factors act on the intervals,
+    as a wheel does, not on the spline's interpolation across the gap)."""
+    from ..diagnose.model import apply_torsion, tooth_basis
+
+    mid = np.radians(0.5 * (opr.start + opr.end))
+    tb = tooth_basis(np.degrees(mid), n_cylinders=model.n)
+
+    def omega(x):
+        cr = model.crank(x)
+        model.last_crank = cr
+        om = np.asarray(cr.omega_rad_s, dtype=float)
+        if x.torsion is not None:
+            om = apply_torsion(om, model.op.speed_rpm, model.j1, model.j2, *x.torsion)
+        iv = opr.interval_means(om)
+        rel = np.zeros(iv.size)
+        if x.runout is not None:
+            rel += x.runout[0] * np.cos(mid) + x.runout[1] * np.sin(mid)
+        if x.tooth is not None:
+            rel += tb @ x.tooth
+        return opr.to_grid(iv * (1.0 + rel)), float(cr.load_torque_nm)
+
+    model.meas = opr
+    model.omega = omega
+
+
 def diagnose_point(cfg: EngineConfig, trace: IntervalTrace, op: CycleInputs, opr: IntervalOperator) -> dict:
     """The diagnoser on the interval trace: halves = even / odd cycles; the measurement model
     is the interval operator; the trace's chi2 weight is that of its independent values
@@ -226,8 +254,11 @@ def diagnose_point(cfg: EngineConfig, trace: IntervalTrace, op: CycleInputs, opr
                           cycle_t_s=trace.cycle_t_s,
                           cycle_block=np.arange(n) // 2, wheel_learned=True)
     d = Diagnoser(data, wheel_mode="chain")
-    d.model.meas = opr
-    d.trace_w = math.sqrt(trace.start_deg.size / 720.0)
+    _interval_measurement(d.model, opr)
+    # the trace holds one independent value per interval, not 720: chi2 weight and the
+    # score's normalisation both count the intervals
+    d.df = float(trace.start_deg.size)
+    d.trace_w = math.sqrt(d.df / 720.0)
     t0 = time.perf_counter()
     out = d.run()
     out["wall_time_s"] = time.perf_counter() - t0
