@@ -4,9 +4,8 @@ The hidden effect of each recording is drawn by ``monitor.diagnose.evaluate.draw
 from a seeded generator the diagnosis never sees, on top of the usual imperfections
 (quantisation, 10 ns jitter, 0.01 deg tooth errors, 1e-4 run-out, 3 % COV). The full
 set (every cause at two operating points) is slow and runs with ``make test-slow``;
-heat_transfer at part load is a known failure today (strict xfail: the diagnosis names
-another cause or none; see the README's confusion table), and so is the misfire gain at
-3000 rpm. Every named cause's extension must lower the residual, and (except the causes in
+known misses would be strict xfails (``KNOWN_FAILURES``, empty today); the misfire gain
+at 3000 rpm is one (``KNOWN_GAIN_FAILURES``). Every named cause's extension must lower the residual, and (except the causes in
 ``NO_PARAMETER_GAIN``) bring m and duration closer to the bench truth.
 """
 import math
@@ -90,8 +89,9 @@ def test_hidden_effect_default_set(tmp_path, cause):
                           "residual_rms_after_rad_s", "parameters_before", "parameters_after"}
 
 
-# a CF change at part load is not told apart from combustion and friction (README, diagnosis)
-KNOWN_FAILURES = {("heat_transfer", 2500.0)}
+# (cause, speed) pairs the diagnosis is known to miss; none since the learning-contamination
+# model, the motored torque term and the 0.5 acceptance level (README, diagnosis)
+KNOWN_FAILURES: set = set()
 # named correctly, but the extension's gain is not shown: excluding the misfiring cycles
 # leaves the dyno's speed recovery after each misfire in the other cycles, and at 3000 rpm
 # WOT the base model fits that cleaned average worse than the contaminated one

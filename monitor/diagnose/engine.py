@@ -44,7 +44,13 @@ from .signatures import (cycle_misfire_events, load_ripple_line, order_spectrum,
 
 CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
           "tooth_pitch", "runout", "load_ripple", "heat_transfer")
-ACCEPT_SCORE = 1.0  # held-out chi2 gain of one noise variance per point; set on bench recordings (0.5 let c2c variation pass as imbalance)
+# held-out chi2 gain of half a noise variance per effective point (about 30 chi2 units on a
+# 60-point trace). Measured on the 50-recording evaluation: no hidden effect scores <= 0.08 on
+# every non-wheel cause (run-out / tooth pitch are capped below the limit of a good wheel);
+# at 1.0, heat-transfer changes of 30 % scored 0.73-0.92 and went unnamed (46/50 against 49/50).
+# (0.5 once let cycle-to-cycle variation pass as imbalance, before imbalance had to gain in the
+# half orders.)
+ACCEPT_SCORE = 0.5
 TOOTH_PITCH_MIN_DEG = 0.015
 CR_MIN_DEV_REL = 0.01  # cranking CR off the declared value by more than this is a finding
 HALF_ORDER_SHARE_MIN = 0.25  # cylinder imbalance must gain in the half orders
