@@ -147,8 +147,8 @@ def test_real_all_points_converge(cfg, calibration):
             assert all(p["success"] for p in st.pressure), st.name
             assert st.speed["success"], st.name
             assert len(st.pressure) >= 3, st.name
-            # the fits explain most of the signal (measured: pressure residual 1.2-5.8 % of the
-            # peak, speed residual 7.1-16.3 % of the peak-to-peak ripple, largest at no load
+            # the fits explain most of the signal (measured: pressure residual 1.0-3.1 % of the
+            # peak, speed residual 7.1-15.7 % of the peak-to-peak ripple, largest at no load
             # where the ripple is smallest; a fit that failed to follow would be near 30-50 %)
             for p in st.pressure:
                 assert p["residual_rms_pa"] < 1 / 12 * p["peak_pressure_measured_pa"], (st.name, p["source"])
