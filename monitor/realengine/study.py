@@ -158,7 +158,9 @@ def _speed_fit(cfg, trace: IntervalTrace, op: CycleInputs):
     meas = opr.to_grid(trace.omega_rad_s)
     rb = {k: REAL_REL_BOUNDS[k] for k in ("form_factor", "duration_deg", "cf_heat")}
     rb["duration_deg"] = min(rb["duration_deg"], 0.5)  # the speed fit keeps +-50 %: SOC + duration < EVO
-    sf = fit_speed(cfg, meas, op, measurement=opr, options=SpeedFitOptions(rel_bounds=rb),
+    # max_nfev 80: on this data the LM creeps along a valley with m on its bound (E15 full
+    # load needed more than the default 40 evaluations to meet the ftol rule)
+    sf = fit_speed(cfg, meas, op, measurement=opr, options=SpeedFitOptions(rel_bounds=rb, max_nfev=80),
                    reference={"cf_heat": CF_START}, start={"cf_heat": CF_START})
     return sf, meas, opr
 
