@@ -97,11 +97,9 @@ KNOWN_FAILURES: set = set()
 # WOT the base model fits that cleaned average worse than the contaminated one
 KNOWN_GAIN_FAILURES = {("misfire", 3000.0)}
 # combustion parameters not closer to the truth after the extension (measured, README gain
-# table): misfire (cleaned average, see above); tooth pitch and run-out, which are drawn
-# without a motored phase: the wheel is not learned, its even orders are inseparable from
-# an I4's combustion and bias m and duration by 35-40 %, which the odd-order wheel extension
-# cannot undo; load ripple has no m/duration in its (cycle-resolved) extension
-NO_PARAMETER_GAIN = {"misfire", "tooth_pitch", "runout", "load_ripple"}
+# table): misfire (cleaned average, see above); load ripple has no m/duration in its
+# (cycle-resolved) extension
+NO_PARAMETER_GAIN = {"misfire", "load_ripple"}
 ALL = ["none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
        "tooth_pitch", "runout", "load_ripple", "heat_transfer"]
 

@@ -442,6 +442,7 @@ class Diagnoser:
         verdict = accepted[0].cause if accepted else "none"
         return {"findings": [f.to_json() for f in findings], "verdict": verdict,
                 "noise_rad_s": self.sigma, "residual_rms_base_rad_s": rms_before,
+                "base_chi2_held_out": base_chi2_ho, "effective_points": self.df,
                 "base_parameters": params_before, "order_spectrum": spectrum,
                 "wheel_orders": list(self.orders), "motored_phase_used": d.has_motored,
                 "model_evaluations": self.model.evaluations, "wall_time_s": time.perf_counter() - t0,
@@ -628,6 +629,19 @@ class Diagnoser:
         return findings
 
 
+def base_fit_of(data: "DiagnosisInput") -> dict:
+    """The base model's fit on ``data`` alone (no candidates): residual RMS, parameters,
+    held-out chi2 (in units of this data's own noise) and the noise."""
+    d = Diagnoser(data, wheel_mode="chain")
+    base = d.base_spec()
+    fa = d.fit(base, "all")
+    chi2_ho, _ = d.held_out(base, x0=fa.x)
+    om = d.trace_after(base, fa.x)
+    tl = d.model.omega(base.build(fa.x))[1]
+    return {"rms_rad_s": float(np.sqrt(np.mean((data.trace_all - om) ** 2))), "parameters": d._params(base, fa.x, tl),
+            "chi2_held_out": float(chi2_ho), "sigma_rad_s": float(d.sigma), "effective_points": float(d.df)}
+
+
 def _halves(blocks):
     w = np.array([b.cycles_used for b in blocks], float)
     tr = np.vstack([b.omega_rad_s for b in blocks])
@@ -639,7 +653,7 @@ def _halves(blocks):
 
 def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,
                       op: CycleInputs | None = None, wheel_mode: str = "chain", wheel_learned: bool = True,
-                      wheel_reference_cr: float | None = None) -> dict:
+                      wheel_reference_cr: float | None = None, input_only: bool = False) -> dict:
     """Diagnosis from analysis segments (``monitor.analysis.Segment``)."""
     from ..analysis import inputs_from_op
     from ..identify.cranking import cycle_mean_speed_rpm
@@ -673,4 +687,6 @@ def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, m
         data.cranking_omega = om
         data.cranking_lambda = lc
         data.cranking_op = inputs_from_op(cranking_segment.op, cycle_mean_speed_rpm(om))
+    if input_only:
+        return data
     return Diagnoser(data, wheel_mode=wheel_mode).run()

@@ -5,8 +5,9 @@ confusion table. ``python -m monitor.diagnose.evaluate --n 50 --out DIR`` (make 
 Usual imperfections in every recording: 80 MHz quantisation, 10 ns jitter, 0.01 deg rms
 tooth errors, 1e-4 run-out, 3 % cycle-to-cycle COV of the form factor. Sessions: cranking
 (24 cycles, 250 rpm), a 6 s motored phase at 1500 rpm (wheel learning), 4 s fired. The
-wheel causes (tooth_pitch, runout) are drawn without the motored phase: with one, the
-chain learns and removes them, which is the intended behaviour, not a finding.
+wheel causes (tooth_pitch, runout) are found from the wheel the chain learns in the motored
+phase when it is worse than a good wheel (``monitor.diagnose.run``); without a motored
+phase (``make_recording(..., motored=False)``) they are found in the fired residual.
 """
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ def draw_effect(cause: str, rng: random.Random) -> dict:
     raise ValueError(cause)
 
 
-def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: float) -> dict:
+def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: float, motored: bool = True) -> dict:
     from monitor.bench.effects import Effects
     from monitor.bench.output import write_recording
     from monitor.bench.runner import run_session
@@ -60,13 +61,13 @@ def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: fl
     hidden = draw_effect(cause, rng)
     effects.update(hidden)
     phases = [Phase("cranking", 250.0, 24)]
-    if cause not in ("tooth_pitch", "runout"):
+    if motored:
         phases.append(Phase("motored", 1500.0, 75))
     phases.append(Phase("fired", speed_rpm, int(round(4.0 * speed_rpm / 120.0)), intake_pressure_pa=load * 1e5))
     cfg = load_engine()
     events = run_session(cfg, SessionSpec(phases=tuple(phases)), Effects.from_any(effects), seed=seed)
     write_recording(path, events)
-    return {"cause": cause, "hidden": hidden, "speed_rpm": speed_rpm, "load": load, "seed": seed}
+    return {"cause": cause, "hidden": hidden, "speed_rpm": speed_rpm, "load": load, "seed": seed, "motored": motored}
 
 
 def fired_truth(path: Path) -> list[dict]:

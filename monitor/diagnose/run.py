@@ -31,6 +31,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     segs, _ = segment_events(cfg, rec.events, opts)
     wheel = {"mode": wheel_mode}
     cr = None
+    est = segs_raw = None
     if wheel_mode == "chain":
         from ..analysis import inputs_from_op, learn_wheel_errors
         from ..identify.cranking import fit_compression_ratio
@@ -47,7 +48,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
         if est is not None:
             segs3, _ = segment_events(cfg, rec.events, opts, wheel=est)
             if len(segs3) == len(segs):
-                segs = segs3
+                segs_raw, segs = segs, segs3
             else:  # the corrected pass split the recording differently: use neither
                 wheel.update(learned=False, reason="the wheel-corrected pass found other segments")
     fired = _pick_fired(segs)
@@ -63,6 +64,8 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
                             max(motored, key=lambda s: len(s.blocks)) if motored else None, wheel_mode=wheel_mode,
                             wheel_learned=bool(wheel.get("learned")) if wheel_mode == "chain" else True,
                             wheel_reference_cr=ref_cr)
+    if segs_raw is not None and est is not None:
+        _learned_wheel_finding(cfg, res, est, segs_raw[segs.index(fired)], ref_cr)
     res["wheel"] = wheel
     res["recording"] = str(path)
     res["wall_time_s"] = time.perf_counter() - t0
@@ -71,6 +74,48 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
 
         res["plots"] = plot_diagnosis(res, plots_dir)
     return res
+
+
+def _learned_wheel_finding(cfg, res: dict, est, fired_raw, ref_cr) -> None:
+    """The wheel the chain learned in the motored phase as a finding of its own, when it is
+    worse than a good production wheel (pitch ``TOOTH_PITCH_MIN_DEG`` rms, run-out
+    ``RUNOUT_MIN_REL``): the extension is the learned correction, its gain the base fit on
+    the uncorrected against the corrected fired trace (held-out chi2 in the corrected
+    trace's noise units, as for every other candidate)."""
+    import math
+
+    import numpy as np
+
+    from . import engine as E
+
+    pitch = float(np.sqrt(np.mean(np.asarray(est.pitch_error_deg, dtype=float) ** 2)))
+    runout = float(est.runout_rel)
+    rp, rr = pitch / E.TOOTH_PITCH_MIN_DEG, runout / E.RUNOUT_MIN_REL
+    if max(rp, rr) <= 1.0 or len(fired_raw.blocks) < 2:
+        return
+    raw = E.base_fit_of(E.diagnose_segments(cfg, fired_raw, input_only=True, wheel_learned=False))
+    sig = res["noise_rad_s"]
+    chi2_raw = raw["chi2_held_out"] * (raw["sigma_rad_s"] / sig) ** 2
+    score = (chi2_raw - res["base_chi2_held_out"]) / (2.0 * res["effective_points"])
+    # name the larger of the two in tooth-angle terms among those above their limit: random
+    # pitch errors have a first-order part too (2/57 of their variance), which alone can pass
+    # the run-out limit
+    runout_rms_deg = math.degrees(runout) / math.sqrt(2.0)
+    over = {c: v for c, v, r in (("tooth_pitch", pitch, rp), ("runout", runout_rms_deg, rr)) if r > 1.0}
+    cause = max(over, key=over.get)
+    f = {"cause": cause, "score": float(score),
+         "evidence": f"wheel learned in the motored phase ({est.revolutions} revolutions): pitch error "
+                     f"{pitch:.3g} deg rms (limit of a good wheel {E.TOOTH_PITCH_MIN_DEG:g}), run-out {runout:.3g} "
+                     f"(limit {E.RUNOUT_MIN_REL:g})",
+         "extension": "tooth-pitch and run-out pattern learned in the motored phase, applied to the fired data",
+         "residual_rms_before_rad_s": raw["rms_rad_s"], "residual_rms_after_rad_s": res["residual_rms_base_rad_s"],
+         "parameters_before": E._jsonable(raw["parameters"]),
+         "parameters_after": E._jsonable(res["base_parameters"]) | {"tooth_rms_deg": pitch, "runout_rel": runout},
+         "accepted": bool(score > E.ACCEPT_SCORE and math.isfinite(score))}
+    res["findings"].append(f)
+    res["findings"].sort(key=lambda g: g["score"], reverse=True)
+    acc = [g for g in res["findings"] if g["accepted"]]
+    res["verdict"] = acc[0]["cause"] if acc else "none"
 
 
 from ..results import public_json  # noqa: E402,F401  (re-exported: the documented JSON of a diagnosis)
