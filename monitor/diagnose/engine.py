@@ -638,7 +638,8 @@ def base_fit_of(data: "DiagnosisInput") -> dict:
     chi2_ho, _ = d.held_out(base, x0=fa.x)
     om = d.trace_after(base, fa.x)
     tl = d.model.omega(base.build(fa.x))[1]
-    return {"rms_rad_s": float(np.sqrt(np.mean((data.trace_all - om) ** 2))), "parameters": d._params(base, fa.x, tl),
+    return {"rms_rad_s": float(np.sqrt(np.mean((data.trace_all - om) ** 2))), "residual": data.trace_all - om,
+            "parameters": d._params(base, fa.x, tl),
             "chi2_held_out": float(chi2_ho), "sigma_rad_s": float(d.sigma), "effective_points": float(d.df)}
 
 

@@ -14,12 +14,19 @@ def plot_diagnosis(res: dict, out_dir: str | Path) -> list[str]:
     out.mkdir(parents=True, exist_ok=True)
     before = np.asarray(res["_residual_base"])
     best = res["findings"][0] if res["findings"] else None
+    learned = res.get("_learned_wheel")
+    from_learning = best is not None and learned is not None and best["cause"] == learned["cause"] \
+        and best["extension"] == learned["extension"]
+    if from_learning:  # the learned wheel: before = the uncorrected trace's base residual
+        before = np.asarray(learned["residual_before"])
     files = []
     fig, ax = plt.subplots(2, 1, figsize=(8, 6))
     ang = np.arange(720)
     ax[0].plot(ang, before, "k", lw=0.8, label=f"base model (rms {np.sqrt(np.mean(before**2)):.2e} rad/s)")
     after = None
-    if best is not None and best["cause"] in res.get("_omega_after", {}):
+    if from_learning:
+        after = np.asarray(res["_residual_base"])
+    elif best is not None and best["cause"] in res.get("_omega_after", {}):
         om = res["_omega_after"][best["cause"]]
         after = before + (res["_omega_base"] - om) if "_omega_base" in res else None
     if best is not None:

@@ -112,7 +112,16 @@ def _learned_wheel_finding(cfg, res: dict, est, fired_raw, ref_cr) -> None:
          "parameters_before": E._jsonable(raw["parameters"]),
          "parameters_after": E._jsonable(res["base_parameters"]) | {"tooth_rms_deg": pitch, "runout_rel": runout},
          "accepted": bool(score > E.ACCEPT_SCORE and math.isfinite(score))}
+    # the chain already applies this correction to the fired data the other candidates are
+    # fitted on: when one of them is accepted too, it is what the model gets wrong, and the
+    # (usually much larger) wheel gain ranks after it
+    others = [g["score"] for g in res["findings"] if g["accepted"]]
+    if others and f["accepted"] and f["score"] >= max(others):
+        f["evidence"] += (f"; ranked after the accepted model finding(s) (its own gain score {score:.3g}): the "
+                          "chain corrects the wheel before they are fitted")
+        f["score"] = max(others) * (1.0 - 1e-6)
     res["findings"].append(f)
+    res["_learned_wheel"] = {"cause": cause, "extension": f["extension"], "residual_before": raw["residual"]}
     res["findings"].sort(key=lambda g: g["score"], reverse=True)
     acc = [g for g in res["findings"] if g["accepted"]]
     res["verdict"] = acc[0]["cause"] if acc else "none"
