@@ -90,17 +90,19 @@ def _learned_wheel_finding(cfg, res: dict, est, fired_raw, ref_cr) -> None:
 
     pitch = float(np.sqrt(np.mean(np.asarray(est.pitch_error_deg, dtype=float) ** 2)))
     runout = float(est.runout_rel)
-    rp, rr = pitch / E.TOOTH_PITCH_MIN_DEG, runout / E.RUNOUT_MIN_REL
+    runout_rms_deg = math.degrees(runout) / math.sqrt(2.0)
+    rp = pitch / E.TOOTH_PITCH_MIN_DEG
+    # a run-out (eccentric wheel) is a dominant first order: above its limit and larger, in
+    # tooth-angle rms, than the rest of the pattern; random pitch errors carry a first order
+    # of their own (2/57 of their variance) that may pass the limit alone
+    rr = runout / E.RUNOUT_MIN_REL if runout_rms_deg > pitch else 0.0
     if max(rp, rr) <= 1.0 or len(fired_raw.blocks) < 2:
         return
     raw = E.base_fit_of(E.diagnose_segments(cfg, fired_raw, input_only=True, wheel_learned=False))
     sig = res["noise_rad_s"]
     chi2_raw = raw["chi2_held_out"] * (raw["sigma_rad_s"] / sig) ** 2
     score = (chi2_raw - res["base_chi2_held_out"]) / (2.0 * res["effective_points"])
-    # name the larger of the two in tooth-angle terms among those above their limit: random
-    # pitch errors have a first-order part too (2/57 of their variance), which alone can pass
-    # the run-out limit
-    runout_rms_deg = math.degrees(runout) / math.sqrt(2.0)
+    # both over: the larger in tooth-angle terms
     over = {c: v for c, v, r in (("tooth_pitch", pitch, rp), ("runout", runout_rms_deg, rr)) if r > 1.0}
     cause = max(over, key=over.get)
     f = {"cause": cause, "score": float(score),
