@@ -235,6 +235,14 @@ class BlockQueue:
         with self._cond:
             return len(self._items)
 
+    def _unlocked(self, fn: Callable[[], object]) -> None:
+        """Call ``fn`` with the queue's lock released (the caller holds it; it is held again after)."""
+        self._cond.release()
+        try:
+            fn()
+        finally:
+            self._cond.acquire()
+
     def put(self, item: WorkItem, on_wait: Callable[[], object] | None = None) -> list[WorkItem]:
         """Queue ``item``; returns the items skipped to make room (to be reported)."""
         with self._cond:
@@ -245,11 +253,7 @@ class BlockQueue:
                     self.waits += 1
                     self._cond.wait(0.05)
                     if on_wait is not None:
-                        self._cond.release()
-                        try:
-                            on_wait()
-                        finally:
-                            self._cond.acquire()
+                        self._unlocked(on_wait)
                 self._append(item)
                 return []
             skipped: list[WorkItem] = []
@@ -311,11 +315,7 @@ class BlockQueue:
                     return False
                 self._cond.wait(0.05 if left is None else min(0.05, left))
                 if poll is not None:
-                    self._cond.release()
-                    try:
-                        poll()
-                    finally:
-                        self._cond.acquire()
+                    self._unlocked(poll)
             return True
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -60,6 +60,11 @@ HALF_ORDER_SHARE_MIN = 0.25  # cylinder imbalance must gain in the half orders
 RUNOUT_MIN_REL = 2.5e-4
 TORQUE_SIGMA_REL = 0.0025  # dynamometer torque: a class-0.1 torque flange with margin
 TORQUE_SIGMA_MIN_NM = 0.2
+
+
+def _torque_sigma(torque_nm: float | None) -> float | None:
+    """Uncertainty of a measured (dynamometer) torque, None when it was not measured."""
+    return None if torque_nm is None else max(TORQUE_SIGMA_MIN_NM, TORQUE_SIGMA_REL * abs(torque_nm))
 
 
 @dataclass
@@ -173,8 +178,11 @@ class Diagnoser:
             d0 = 60.0
         self.ref = (m0, d0)
         self.sigma = data.sigma
-        t = data.load_torque_nm
-        self.sigma_t = None if t is None else max(TORQUE_SIGMA_MIN_NM, TORQUE_SIGMA_REL * abs(t))
+        self.sigma_t = _torque_sigma(data.load_torque_nm)
+        # the motored phase's measured drive torque, for whichever motored model the wheel mode
+        # uses: friction and heat loss differ there (no combustion, lower speed), which tells a
+        # friction change from a heat-transfer change
+        self.sigma_tm = _torque_sigma(data.motored_load_torque_nm)
         self.timings: dict[str, float] = {}
         self._bases: dict[tuple, np.ndarray] = {}
         self._base_om = None
@@ -205,20 +213,12 @@ class Diagnoser:
             self.wheel_ref = DiagModel(data.cfg, replace(data.motored_op, fired=False), 0.0)
             self._rip_cache: dict[tuple, tuple[np.ndarray, float]] = {}
             self._rip_nominal = self._motored_ripple(Params(1.0, 1.0, compression_ratio=data.wheel_reference_cr))[0]
-        # the motored phase's measured drive torque: friction and heat loss differ there (no
-        # combustion, lower speed), which tells a friction change from a heat-transfer change
-        self.sigma_tm_chain = None
-        if self.wheel_ref is not None and data.motored_load_torque_nm is not None:
-            self.sigma_tm_chain = max(TORQUE_SIGMA_MIN_NM, TORQUE_SIGMA_REL * abs(data.motored_load_torque_nm))
         self.mot_model = None
         self.sigma_m = None
-        self.sigma_tm = None
         if data.has_motored and wheel_mode == "joint":
             self.mot_model = DiagModel(data.cfg, data.motored_op, data.motored_lambda)
             self.mot_model._pcache = self.model._pcache  # motored pressures are keyed apart
             self.sigma_m = data.sigma_motored
-            tm = data.motored_load_torque_nm
-            self.sigma_tm = None if tm is None else max(TORQUE_SIGMA_MIN_NM, TORQUE_SIGMA_REL * abs(tm))
 
     # ---- fitting (variable projection of the wheel pattern) ----------------------------------
     def _halves(self, half: str):
@@ -245,8 +245,8 @@ class Diagnoser:
         tail = []
         if self.sigma_t is not None:
             tail.append((d.load_torque_nm - tf) / self.sigma_t)
-        if self.sigma_tm_chain is not None:
-            tail.append((d.motored_load_torque_nm - self._motored_ripple(P)[1]) / self.sigma_tm_chain)
+        if self.wheel_ref is not None and self.sigma_tm is not None:
+            tail.append((d.motored_load_torque_nm - self._motored_ripple(P)[1]) / self.sigma_tm)
         if ym is not None:
             mm, tm = self.mot_model.omega(P)
             blocks_a.append((mm / self.sigma_m)[:, None] * W)
@@ -657,8 +657,18 @@ def _halves(blocks):
 
 def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,
                       op: CycleInputs | None = None, wheel_mode: str = "chain", wheel_learned: bool = True,
-                      wheel_reference_cr: float | None = None, input_only: bool = False) -> dict:
+                      wheel_reference_cr: float | None = None) -> dict:
     """Diagnosis from analysis segments (``monitor.analysis.Segment``)."""
+    data = diagnosis_input(cfg, fired_segment, cranking_segment, motored_segment, op=op, wheel_learned=wheel_learned,
+                           wheel_reference_cr=wheel_reference_cr)
+    return Diagnoser(data, wheel_mode=wheel_mode).run()
+
+
+def diagnosis_input(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,
+                    op: CycleInputs | None = None, wheel_learned: bool = True,
+                    wheel_reference_cr: float | None = None) -> DiagnosisInput:
+    """The :class:`DiagnosisInput` of analysis segments: halves A/B of the fired blocks,
+    cycle-resolved traces, the motored and cranking phases where given."""
     from ..analysis import inputs_from_op
     from ..identify.cranking import cycle_mean_speed_rpm
 
@@ -691,6 +701,4 @@ def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, m
         data.cranking_omega = om
         data.cranking_lambda = lc
         data.cranking_op = inputs_from_op(cranking_segment.op, cycle_mean_speed_rpm(om))
-    if input_only:
-        return data
-    return Diagnoser(data, wheel_mode=wheel_mode).run()
+    return data

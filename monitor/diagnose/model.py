@@ -95,7 +95,6 @@ class DiagModel:
         mo = ModelOptions(tol_rel=1e-7)
         self.cyl = CycleModel(cfg, mo)
         self.crank_model = CrankModel.build(cfg)
-        self.meas = MeasurementOperator(cfg, smoothing_lambda)
         self.j1, self.j2 = split_inertia(cfg)
         self._pcache: dict[tuple, np.ndarray] = {}
         self._motored: dict[float, np.ndarray] = {}
@@ -105,6 +104,17 @@ class DiagModel:
         self.tooth_orders = wheel_free_orders(self.n)
         self.tooth_basis = tooth_basis(phi, n_cylinders=self.n)
         self.last_crank = None
+        self.set_measurement(MeasurementOperator(cfg, smoothing_lambda))
+
+    def set_measurement(self, meas) -> None:
+        """The measurement the model trace goes through: ``meas.sample(omega)`` gives its
+        samples at ``meas.sample_angles_deg``, ``meas.to_grid`` the reported 720-point trace
+        (``MeasurementOperator``: the chain's 1-deg trace; the real engine's interval
+        operator: tooth-interval means). Wheel factors act on the samples, as a wheel does."""
+        self.meas = meas
+        ang = np.asarray(meas.sample_angles_deg, dtype=float)
+        self._sample_rad = np.radians(ang)
+        self._sample_tooth_basis = tooth_basis(ang, n_cylinders=self.n)
 
     def pressure(self, m: float, d: float, cf: float, cr: float) -> np.ndarray:
         key = (round(m, 12), round(d, 12), round(cf, 12), round(cr, 12))
@@ -155,16 +165,16 @@ class DiagModel:
         om = np.asarray(cr.omega_rad_s, dtype=float)
         if x.torsion is not None:
             om = apply_torsion(om, self.op.speed_rpm, self.j1, self.j2, *x.torsion)
-        om = self.meas(om)
-        rel = np.zeros(720)
-        if x.runout is not None:
-            a, b = x.runout
-            rel += a * np.cos(np.radians(self.phi)) + b * np.sin(np.radians(self.phi))
-        if x.tooth is not None:
-            rel += self.tooth_basis @ x.tooth
+        om = self.meas.sample(om)
         if x.runout is not None or x.tooth is not None:
+            rel = np.zeros(om.size)
+            if x.runout is not None:
+                a, b = x.runout
+                rel += a * np.cos(self._sample_rad) + b * np.sin(self._sample_rad)
+            if x.tooth is not None:
+                rel += self._sample_tooth_basis @ x.tooth
             om = om * (1.0 + rel)
-        return om, float(cr.load_torque_nm)
+        return self.meas.to_grid(om), float(cr.load_torque_nm)
 
 
 def apply_torsion(omega: np.ndarray, speed_rpm: float, j1: float, j2: float, fn_hz: float, zeta: float) -> np.ndarray:

@@ -65,7 +65,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
                             wheel_learned=bool(wheel.get("learned")) if wheel_mode == "chain" else True,
                             wheel_reference_cr=ref_cr)
     if segs_raw is not None and est is not None:
-        _learned_wheel_finding(cfg, res, est, segs_raw[segs.index(fired)], ref_cr)
+        _learned_wheel_finding(cfg, res, est, segs_raw[segs.index(fired)])
     res["wheel"] = wheel
     res["recording"] = str(path)
     res["wall_time_s"] = time.perf_counter() - t0
@@ -76,7 +76,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     return res
 
 
-def _learned_wheel_finding(cfg, res: dict, est, fired_raw, ref_cr) -> None:
+def _learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
     """The wheel the chain learned in the motored phase as a finding of its own, when it is
     worse than a good production wheel (pitch ``TOOTH_PITCH_MIN_DEG`` rms, run-out
     ``RUNOUT_MIN_REL``): the extension is the learned correction, its gain the base fit on
@@ -98,22 +98,21 @@ def _learned_wheel_finding(cfg, res: dict, est, fired_raw, ref_cr) -> None:
     rr = runout / E.RUNOUT_MIN_REL if runout_rms_deg > pitch else 0.0
     if max(rp, rr) <= 1.0 or len(fired_raw.blocks) < 2:
         return
-    raw = E.base_fit_of(E.diagnose_segments(cfg, fired_raw, input_only=True, wheel_learned=False))
+    raw = E.base_fit_of(E.diagnosis_input(cfg, fired_raw, wheel_learned=False))
     sig = res["noise_rad_s"]
     chi2_raw = raw["chi2_held_out"] * (raw["sigma_rad_s"] / sig) ** 2
     score = (chi2_raw - res["base_chi2_held_out"]) / (2.0 * res["effective_points"])
     # both over: the larger in tooth-angle terms
     over = {c: v for c, v, r in (("tooth_pitch", pitch, rp), ("runout", runout_rms_deg, rr)) if r > 1.0}
     cause = max(over, key=over.get)
-    f = {"cause": cause, "score": float(score),
-         "evidence": f"wheel learned in the motored phase ({est.revolutions} revolutions): pitch error "
-                     f"{pitch:.3g} deg rms (limit of a good wheel {E.TOOTH_PITCH_MIN_DEG:g}), run-out {runout:.3g} "
-                     f"(limit {E.RUNOUT_MIN_REL:g})",
-         "extension": "tooth-pitch and run-out pattern learned in the motored phase, applied to the fired data",
-         "residual_rms_before_rad_s": raw["rms_rad_s"], "residual_rms_after_rad_s": res["residual_rms_base_rad_s"],
-         "parameters_before": E._jsonable(raw["parameters"]),
-         "parameters_after": E._jsonable(res["base_parameters"]) | {"tooth_rms_deg": pitch, "runout_rel": runout},
-         "accepted": bool(score > E.ACCEPT_SCORE and math.isfinite(score))}
+    f = E.Finding(cause, float(score),
+                  f"wheel learned in the motored phase ({est.revolutions} revolutions): pitch error {pitch:.3g} deg "
+                  f"rms (limit of a good wheel {E.TOOTH_PITCH_MIN_DEG:g}), run-out {runout:.3g} "
+                  f"(limit {E.RUNOUT_MIN_REL:g})",
+                  "tooth-pitch and run-out pattern learned in the motored phase, applied to the fired data",
+                  raw["rms_rad_s"], res["residual_rms_base_rad_s"], raw["parameters"],
+                  res["base_parameters"] | {"tooth_rms_deg": pitch, "runout_rel": runout},
+                  accepted=bool(score > E.ACCEPT_SCORE and math.isfinite(score))).to_json()
     # the chain already applies this correction to the fired data the other candidates are
     # fitted on: when one of them is accepted too, it is what the model gets wrong, and the
     # (usually much larger) wheel gain ranks after it

@@ -36,6 +36,19 @@ class MeasurementOperator:
         self.lam = float(smoothing_lambda)
         self._filt = 1.0 / (1.0 + self.lam * penalty_eigenvalues(720, 1.0)) if self.lam > 0 else None
 
+    # staged form shared with other measurements (e.g. the real engine's interval means):
+    # ``to_grid(sample(omega))`` is the reported trace, ``sample_angles_deg`` where the
+    # samples sit; here the samples are the 1-deg grid itself
+    @property
+    def sample_angles_deg(self) -> np.ndarray:
+        return self.grid
+
+    def sample(self, omega_rad_s: np.ndarray) -> np.ndarray:
+        return self(omega_rad_s)
+
+    def to_grid(self, values: np.ndarray) -> np.ndarray:
+        return values
+
     def __call__(self, omega_rad_s: np.ndarray) -> np.ndarray:
         om = np.asarray(omega_rad_s, dtype=float)
         slow = CubicSpline(np.arange(721.0), np.append(1.0 / om, 1.0 / om[0]), bc_type="periodic")

@@ -107,7 +107,8 @@ class PressureFit:
     tdc_shift_deg: float
     fit: FitResult
     model_pressure_pa: np.ndarray
-    extra: dict = field(default_factory=dict)  # freed extra parameters (soc_deg_atdc, intake_pressure_pa)
+    extra: dict = field(default_factory=dict)  # freed extra parameters (soc_deg_atdc, intake_pressure_pa, ...)
+    model_result: object = None  # the cycle model's result at the fit (CycleResult: IMEP, peak, ...)
 
     def to_json(self) -> dict:
         return {"form_factor": self.form_factor, "duration_deg": self.duration_deg, "cf_heat": self.cf_heat,
@@ -122,6 +123,8 @@ class PressureFit:
 #: the manifold pressure is not measured: the compression line fixes the trapped mass), the
 #: compression ratio (a check of the declared one; relative half-width).
 EXTRA_PRESSURE_PARAMS = {"soc_deg_atdc": 15.0, "intake_pressure_pa": 0.5, "compression_ratio": 0.15}
+# what CycleInputs accepts for the relative extras (their boxes are clipped to it)
+_EXTRA_LIMITS = {"intake_pressure_pa": (1.5e4, 3.9e5), "compression_ratio": (4.0, 20.0)}
 
 
 def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *, tdc_shift_deg: float = 0.0,
@@ -165,22 +168,18 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
     lo = [x0[0] * (1 - rb["form_factor"]), x0[1] * (1 - rb["duration_deg"]), x0[2] * (1 - rb["cf_heat"]), x0[3] - ob]
     hi = [x0[0] * (1 + rb["form_factor"]), x0[1] * (1 + rb["duration_deg"]), x0[2] * (1 + rb["cf_heat"]), x0[3] + ob]
     scale = [x0[0], x0[1], x0[2], 1e4]
+    soc_nominal = inputs.soc_deg_atdc if inputs.soc_deg_atdc is not None else \
+        -inputs.ignition_deg_btdc + cfg.model.ignition_delay_deg
+    nominal = {"soc_deg_atdc": soc_nominal, "intake_pressure_pa": inputs.intake_pressure_pa,
+               "compression_ratio": inputs.compression_ratio or cfg.engine.compression_ratio}
     for f in free:
-        if f == "soc_deg_atdc":
-            v = start.get(f, inputs.soc_deg_atdc if inputs.soc_deg_atdc is not None
-                          else -inputs.ignition_deg_btdc + cfg.model.ignition_delay_deg)
-            w = rb.get(f, EXTRA_PRESSURE_PARAMS[f])
-            names.append(f); x0.append(v); lo.append(v - w); hi.append(v + w); scale.append(1.0)
-        elif f == "compression_ratio":
-            v = start.get(f, inputs.compression_ratio or cfg.engine.compression_ratio)
-            w = rb.get(f, EXTRA_PRESSURE_PARAMS[f])
-            names.append(f); x0.append(v); lo.append(max(v * (1 - w), 4.0)); hi.append(min(v * (1 + w), 20.0))
-            scale.append(v)
-        else:  # intake_pressure_pa
-            v = start.get(f, inputs.intake_pressure_pa)
-            w = rb.get(f, EXTRA_PRESSURE_PARAMS[f])
-            names.append(f); x0.append(v); lo.append(max(v * (1 - w), 1.5e4)); hi.append(min(v * (1 + w), 3.9e5))
-            scale.append(v)
+        v = start.get(f, nominal[f])
+        w = rb.get(f, EXTRA_PRESSURE_PARAMS[f])
+        if f == "soc_deg_atdc":  # an absolute half-width in degrees
+            box, sc = (v - w, v + w), 1.0
+        else:  # relative, inside what the cycle model accepts
+            box, sc = (max(v * (1 - w), _EXTRA_LIMITS[f][0]), min(v * (1 + w), _EXTRA_LIMITS[f][1])), v
+        names.append(f); x0.append(v); lo.append(box[0]); hi.append(box[1]); scale.append(sc)
     x0 = np.array(x0)
     n_model = [0]
 
@@ -196,12 +195,10 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
 
     evo = cfg.valves.exhaust_open_deg
     soc_i = names.index("soc_deg_atdc") if "soc_deg_atdc" in names else None
-    soc_fixed = inputs.soc_deg_atdc if inputs.soc_deg_atdc is not None else \
-        -inputs.ignition_deg_btdc + cfg.model.ignition_delay_deg
 
     def late_by(x) -> float:
         """How far combustion would run past exhaust valve opening at x [deg] (> 0: refused)."""
-        soc = x[soc_i] if soc_i is not None else soc_fixed
+        soc = x[soc_i] if soc_i is not None else soc_nominal
         return soc + x[1] - (evo - 0.5)
 
     if late_by(x0) > 0:
@@ -219,5 +216,7 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
 
     r = fit(residual, x0, lo, hi, names, x_scale=scale, count_model=lambda: n_model[0])
     extra = {n: float(v) for n, v in zip(names[4:], r.x[4:])}
+    res = model.run(inputs_at(r.x))
     return PressureFit(form_factor=r.x[0], duration_deg=r.x[1], cf_heat=r.x[2], offset_pa=r.x[3],
-                       tdc_shift_deg=tdc_shift_deg, fit=r, model_pressure_pa=pressure(r.x), extra=extra)
+                       tdc_shift_deg=tdc_shift_deg, fit=r, model_pressure_pa=res.pressure_pa, extra=extra,
+                       model_result=res)

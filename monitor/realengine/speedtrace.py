@@ -144,6 +144,14 @@ class IntervalOperator:
         self._mid = mid[order]
         self.grid = np.arange(720.0)
 
+    @property
+    def sample_angles_deg(self) -> np.ndarray:
+        """Mid angles of the intervals, in the order of :meth:`interval_means`."""
+        return 0.5 * (self.start + self.end)
+
+    def sample(self, omega_rad_s: np.ndarray) -> np.ndarray:
+        return self.interval_means(omega_rad_s)
+
     def interval_means(self, omega_rad_s: np.ndarray) -> np.ndarray:
         om = np.asarray(omega_rad_s, dtype=float)
         slow = CubicSpline(np.arange(721.0), np.append(1.0 / om, 1.0 / om[0]), bc_type="periodic")

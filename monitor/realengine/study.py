@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -99,10 +99,6 @@ def pressure_reference(cfg: EngineConfig, rec, gain_bar_per_v: float, *, lambda_
     pf = fit_pressure(cfg, PressureTrace(np.mod(a, 720.0), p), inp, free=("soc_deg_atdc", "intake_pressure_pa"),
                       offset_start="median", rel_bounds=REAL_REL_BOUNDS, start={"cf_heat": CF_START},
                       offset_box_pa=OFFSET_BOX_PA)
-    from ..engine.cylinder import CycleModel, ModelOptions
-
-    res = CycleModel(cfg, ModelOptions(tol_rel=1e-7)).run(replace(
-        inp, form_factor=pf.form_factor, duration_deg=pf.duration_deg, cf_heat=pf.cf_heat, **pf.extra))
     cr_free = None
     if free_compression_ratio:
         pc = fit_pressure(cfg, PressureTrace(np.mod(a, 720.0), p), inp,
@@ -115,7 +111,7 @@ def pressure_reference(cfg: EngineConfig, rec, gain_bar_per_v: float, *, lambda_
             "intake_pressure_pa": pf.extra["intake_pressure_pa"], "offset_pa": pf.offset_pa,
             "stderr": pf.fit.stderrs, "residual_rms_pa": pf.fit.residual_rms * 1e5,
             "active_bounds": pf.fit.active_bounds, "iterations": pf.fit.iterations, "success": bool(pf.fit.success),
-            "imep_measured_pa": measured_imep_pa(cfg, a, p), "imep_model_pa": float(res.imep_net_pa),
+            "imep_measured_pa": measured_imep_pa(cfg, a, p), "imep_model_pa": float(pf.model_result.imep_net_pa),
             "peak_pressure_measured_pa": float(np.max(p) - pf.offset_pa),
             "peak_pressure_model_pa": float(np.max(pf.model_pressure_pa)),
             "_angle_deg": a, "_pressure_pa": p - pf.offset_pa, "_model_pressure_pa": pf.model_pressure_pa}
@@ -207,34 +203,6 @@ def study_point(cfg: EngineConfig, name: str, records, gain_bar_per_v: float, pi
                       omega_sim_rad_s=sf.omega_sim_rad_s, wall_time_s=time.perf_counter() - t0, notes=notes)
 
 
-def _interval_measurement(model, opr: IntervalOperator) -> None:
-    """Make a ``DiagModel`` see the model as the interval trace does: rigid (or torsional)
-    crank speed -> interval means -> wheel factors (run-out, tooth pattern) at the interval
-    mid angles -> the periodic spline to the 720 grid (the factors act on the intervals,
-    as a wheel does, not on the spline's interpolation across the gap)."""
-    from ..diagnose.model import apply_torsion, tooth_basis
-
-    mid = np.radians(0.5 * (opr.start + opr.end))
-    tb = tooth_basis(np.degrees(mid), n_cylinders=model.n)
-
-    def omega(x):
-        cr = model.crank(x)
-        model.last_crank = cr
-        om = np.asarray(cr.omega_rad_s, dtype=float)
-        if x.torsion is not None:
-            om = apply_torsion(om, model.op.speed_rpm, model.j1, model.j2, *x.torsion)
-        iv = opr.interval_means(om)
-        rel = np.zeros(iv.size)
-        if x.runout is not None:
-            rel += x.runout[0] * np.cos(mid) + x.runout[1] * np.sin(mid)
-        if x.tooth is not None:
-            rel += tb @ x.tooth
-        return opr.to_grid(iv * (1.0 + rel)), float(cr.load_torque_nm)
-
-    model.meas = opr
-    model.omega = omega
-
-
 def diagnose_point(cfg: EngineConfig, trace: IntervalTrace, op: CycleInputs, opr: IntervalOperator) -> dict:
     """The diagnoser on the interval trace: halves = even / odd cycles; the measurement model
     is the interval operator; the trace's chi2 weight is that of its independent values
@@ -256,7 +224,7 @@ def diagnose_point(cfg: EngineConfig, trace: IntervalTrace, op: CycleInputs, opr
                           cycle_t_s=trace.cycle_t_s,
                           cycle_block=np.arange(n) // 2, wheel_learned=True)
     d = Diagnoser(data, wheel_mode="chain")
-    _interval_measurement(d.model, opr)
+    d.model.set_measurement(opr)  # wheel factors act on the intervals, not on the spline across the gap
     # the trace holds one independent value per interval, not 720: chi2 weight and the
     # score's normalisation both count the intervals
     d.df = float(trace.start_deg.size)
