@@ -94,6 +94,20 @@ def test_fit_pressure_frees_soc_and_intake_pressure(cfg):
         fit_pressure(cfg, tr, start, free=("lambda_",))
 
 
+def test_fit_pressure_bad_input(cfg):
+    """Malformed options and a start the model refuses give clear errors before any fit."""
+    p = CycleModel(cfg, ModelOptions(tol_rel=1e-7)).run(CycleInputs(speed_rpm=3000.0)).pressure_pa
+    tr = PressureTrace(np.arange(720.0), p)
+    inp = CycleInputs(speed_rpm=3000.0)
+    with pytest.raises(ValueError, match="offset_start"):
+        fit_pressure(cfg, tr, inp, offset_start="mean")
+    with pytest.raises(ValueError, match="offset_box_pa"):
+        fit_pressure(cfg, tr, inp, offset_box_pa=0.0)
+    # start of combustion + duration past exhaust valve opening (135 deg ATDC in the engine file)
+    with pytest.raises(ValueError, match="after exhaust valve opening"):
+        fit_pressure(cfg, tr, replace(inp, soc_deg_atdc=10.0), free=("soc_deg_atdc",), start={"duration_deg": 130.0})
+
+
 # --------------------------------------------------------------------------------------------
 # the real records
 
