@@ -65,11 +65,39 @@ class Segment:
         return self.op.mode
 
     def mean_omega(self) -> tuple[np.ndarray, float, int]:
-        """Cycle-weighted mean of the blocks' smoothed traces, mean lambda, cycles."""
-        w = np.array([b.cycles_used for b in self.blocks], dtype=float)
-        om = np.average(np.vstack([b.omega_rad_s for b in self.blocks]), axis=0, weights=w)
-        lam = float(np.average([b.smoothing_lambda for b in self.blocks], weights=w))
-        return om, lam, int(w.sum())
+        """Cycle-weighted mean of the blocks, its smoothing lambda, cycles (``block_average``)."""
+        return block_average(self.blocks)
+
+
+def block_average(blocks, select: slice = slice(None),
+                  smoothing_lambda: float | None = None) -> tuple[np.ndarray, float, int]:
+    """Cycle-weighted mean of the averaged blocks ``blocks[select]`` as one smoothed trace.
+
+    Each block comes smoothed with its own lambda; a mean of traces smoothed differently has
+    no single smoothing operator a model could be passed through. So the blocks' raw means
+    are averaged and smoothed once, with the cycle-weighted median of the blocks' lambdas
+    (robust: a block whose cycle scatter is dominated by a single event, e.g. a misfire,
+    gets a lambda that flattens it, and a mean of lambdas would follow that one block).
+    Blocks with equal lambdas give exactly the mean of their smoothed traces.
+    ``smoothing_lambda``: use this lambda instead (e.g. the whole segment's for its halves).
+    Returns (omega (720,), lambda, cycles)."""
+    from .signal.smoothing import periodic_smoothing_spline
+
+    sel = list(blocks)[select]
+    if not sel:
+        raise ValueError("block_average needs at least one block")
+    w = np.array([b.cycles_used for b in sel], dtype=float)
+    lam = _weighted_median(np.array([float(b.smoothing_lambda) for b in sel]), w) \
+        if smoothing_lambda is None else float(smoothing_lambda)
+    raw = np.average(np.vstack([b.omega_raw_rad_s for b in sel]), axis=0, weights=w)
+    om = periodic_smoothing_spline(raw, 1.0, lam).values if lam > 0 else raw
+    return om, lam, int(w.sum())
+
+
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    order = np.argsort(values)
+    v, c = values[order], np.cumsum(weights[order])
+    return float(v[int(np.searchsorted(c, 0.5 * c[-1]))])
 
 
 def inputs_from_op(op: OperatingPoint, speed_rpm: float | None = None) -> CycleInputs:

@@ -921,7 +921,8 @@ class Node:
                                  motored=phases.get("motored", (None, []))[1],
                                  motored_op=phases.get("motored", (None, []))[0], t_due=due.t_ready,
                                  # the contamination model needs the wheel learned in this one phase
-                                 wheel_reference_cr=self._wheel_reference_cr if self.wheel_phases == 1 else None)
+                                 wheel_reference_cr=self._wheel_reference_cr if self.wheel_phases == 1 else None,
+                                 wheel_estimate=self._applied_wheel_estimate())
         if self.diagnosis.submit(snap):
             self._diag_index += 1
             with self._lock:
@@ -929,6 +930,13 @@ class Node:
         else:  # pragma: no cover - only the acquisition thread submits
             with self._lock:
                 self.counts["diagnoses_skipped_busy"] += 1
+
+    def _applied_wheel_estimate(self):
+        """A copy of the chain's wheel estimate when one is applied (learned online or loaded)."""
+        if self.chain is None:
+            return None
+        est = self.chain.wheel_estimate()
+        return est if est.applied else None
 
     def _deliver_diagnosis(self, res: DiagnosisResult) -> None:
         """Diagnosis thread: count, log to the sinks (errors counted), call the hook."""

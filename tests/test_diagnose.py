@@ -4,9 +4,8 @@ The hidden effect of each recording is drawn by ``monitor.diagnose.evaluate.draw
 from a seeded generator the diagnosis never sees, on top of the usual imperfections
 (quantisation, 10 ns jitter, 0.01 deg tooth errors, 1e-4 run-out, 3 % COV). The full
 set (every cause at two operating points) is slow and runs with ``make test-slow``;
-known misses would be strict xfails (``KNOWN_FAILURES``, empty today); the misfire gain
-at 3000 rpm is one (``KNOWN_GAIN_FAILURES``). Every named cause's extension must lower the residual, and (except the causes in
-``NO_PARAMETER_GAIN``) bring m and duration closer to the bench truth.
+no case is marked as a known miss. Every named cause's extension must lower the residual
+and bring m and duration closer to the bench truth.
 """
 import math
 import random
@@ -89,17 +88,6 @@ def test_hidden_effect_default_set(tmp_path, cause):
                           "residual_rms_after_rad_s", "parameters_before", "parameters_after"}
 
 
-# (cause, speed) pairs the diagnosis is known to miss; none since the learning-contamination
-# model, the motored torque term and the 0.5 acceptance level (README, diagnosis)
-KNOWN_FAILURES: set = set()
-# named correctly, but the extension's gain is not shown: excluding the misfiring cycles
-# leaves the dyno's speed recovery after each misfire in the other cycles, and at 3000 rpm
-# WOT the base model fits that cleaned average worse than the contaminated one
-KNOWN_GAIN_FAILURES = {("misfire", 3000.0)}
-# combustion parameters not closer to the truth after the extension (measured, README gain
-# table): misfire (cleaned average, see above); load ripple has no m/duration in its
-# (cycle-resolved) extension
-NO_PARAMETER_GAIN = {"misfire", "load_ripple"}
 ALL = ["none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
        "tooth_pitch", "runout", "load_ripple", "heat_transfer"]
 
@@ -107,21 +95,15 @@ ALL = ["none", "torsional_flexibility", "friction", "compression_ratio", "cylind
 @pytest.mark.slow
 @pytest.mark.parametrize("op", [(3000.0, 1.0), (2500.0, 0.8)], ids=["3000rpm_wot", "2500rpm_part"])
 @pytest.mark.parametrize("cause", ALL)
-def test_hidden_effect_every_cause(tmp_path, cause, op, request):
-    if (cause, op[0]) in KNOWN_FAILURES:
-        request.applymarker(pytest.mark.xfail(strict=True, reason="a heat-transfer change at part load is not "
-                                              "told apart from combustion and friction yet (README, diagnosis)"))
+def test_hidden_effect_every_cause(tmp_path, cause, op):
     seed = random.Random(f"{cause}{op}").randrange(1 << 30)
     truth, res = _diagnose(tmp_path, cause, seed, *op)
     assert res["verdict"] == cause, (truth, [(f["cause"], round(f["score"], 2)) for f in res["findings"][:4]])
     if cause != "none":
         f = next(f for f in res["findings"] if f["cause"] == cause)
-        gain = f["residual_rms_after_rad_s"] <= f["residual_rms_before_rad_s"]
-        if not gain and (cause, op[0]) in KNOWN_GAIN_FAILURES:
-            pytest.xfail("misfire gain not shown at 3000 rpm WOT (see KNOWN_GAIN_FAILURES)")
-        assert gain, (f["residual_rms_before_rad_s"], f["residual_rms_after_rad_s"])
-        if cause not in NO_PARAMETER_GAIN:
-            g = gain_of(f, truth["cylinders"])
-            # closer to the bench truth than before the extension; "unchanged" (within 0.1 %)
-            # passes only when the base fit was already within 1 % of the truth
-            assert g["params_closer"] is True or (g["params_closer"] == "same" and g["param_err_before"] < 0.01), g
+        assert f["residual_rms_after_rad_s"] <= f["residual_rms_before_rad_s"], \
+            (f["residual_rms_before_rad_s"], f["residual_rms_after_rad_s"])
+        g = gain_of(f, truth["cylinders"])
+        # closer to the bench truth than before the extension; "unchanged" (within 0.1 %)
+        # passes only when the base fit was already within 1 % of the truth
+        assert g["params_closer"] is True or (g["params_closer"] == "same" and g["param_err_before"] < 0.01), g

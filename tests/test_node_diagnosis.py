@@ -93,20 +93,27 @@ def test_diagnosis_records_arrive_in_the_headless_log(on_run):
     first = lines[0]
     assert first["status"] == "ok" and first["error"] is None
     assert first["verdict"] in CAUSES
-    # the shipped recording has no hidden effect; its wheel errors are learned in the motored phase
-    assert first["wheel_learned"] is True and first["verdict"] == "none"
+    # the shipped recording hides no model effect; its wheel (0.02 deg rms tooth errors, above
+    # a good wheel's 0.015) is learned in the motored phase and named, as `monitor diagnose`
+    # names it for the recording
+    assert first["wheel_learned"] is True and first["verdict"] == "tooth_pitch"
+    assert "wheel learned" in first["findings"][0]["evidence"]
+    assert not any(f["accepted"] for f in first["findings"][1:] if f["cause"] != "tooth_pitch")
     # the first EVERY steady fired blocks of the operating point, plus the session's cranking/motored phases
     assert first["block_indices"] == fired_ok[:EVERY] and first["blocks_used"] == EVERY
     assert first["cycles_used"] == EVERY * CYCLES
     assert first["cranking_blocks"] >= 1 and first["motored_blocks"] >= 2
     assert abs(first["mean_speed_rpm"] - 3000.0) < 30.0 and first["operating_point"]["mode"] == "fired"
     causes = [f["cause"] for f in first["findings"]]
-    assert set(causes) <= set(CAUSES) and len(causes) == len(set(causes)) >= 5
+    # one finding per candidate cause, plus the learned wheel's (a second tooth_pitch)
+    model_causes = [f["cause"] for f in first["findings"] if "wheel learned" not in f["evidence"]]
+    assert set(causes) <= set(CAUSES) and len(model_causes) == len(set(model_causes)) >= 5
     scores = [f["score"] for f in first["findings"]]
     assert all(math.isfinite(v) for v in scores) and scores == sorted(scores, reverse=True)
     for f in first["findings"]:
         assert {"evidence", "residual_rms_before_rad_s", "residual_rms_after_rad_s", "accepted"} <= set(f)
-    assert not any(f["accepted"] for f in first["findings"])  # verdict none: nothing passed the acceptance level
+    # only the learned wheel passed the acceptance level
+    assert [f["cause"] for f in first["findings"] if f["accepted"]] == ["tooth_pitch"]
     assert first["wall_time_s"] > 0 and first["latency_s"] >= first["wall_time_s"]
     blocks = {r["block_index"]: r for r in read_rows(log)}
     assert first["t_ns"] == blocks[fired_ok[EVERY - 1]]["t_end_ns"]
@@ -115,10 +122,10 @@ def test_diagnosis_records_arrive_in_the_headless_log(on_run):
     tab = pq.read_table(log / "diagnoses.parquet").to_pylist()
     assert len(tab) == sum(len(r["findings"]) for r in lines)
     assert [t["cause"] for t in tab if t["diagnosis_index"] == 0] == causes
-    assert all(t["verdict"] == "none" for t in tab if t["diagnosis_index"] == 0)
+    assert all(t["verdict"] == "tooth_pitch" for t in tab if t["diagnosis_index"] == 0)
     assert [t["finding_rank"] for t in tab if t["diagnosis_index"] == 0] == list(range(1, len(causes) + 1))
     # the run summary (summary.json of the log too) names the last verdict
-    assert d["last"]["verdict"] == "none" and d["last"]["blocks_used"] == EVERY
+    assert d["last"]["verdict"] == "tooth_pitch" and d["last"]["blocks_used"] == EVERY
     assert json.loads((log / "summary.json").read_text())["run"]["diagnosis"]["ok"] == d["ok"]
 
 
@@ -186,7 +193,7 @@ def test_replay_report_and_cli_flags(on_run):
     d = on_run["summary"]["diagnosis"]
     line = [x for x in text.splitlines() if x.startswith("diagnosis")]
     assert len(line) == 1 and f"every {EVERY} fired blocks: {d['ok']} run ({d['ok']} ok" in line[0]
-    assert "last: verdict none" in line[0]
+    assert "last: verdict tooth_pitch" in line[0]
     p = argparse.ArgumentParser()
     p.add_argument("--speed-trace", action="store_true")
     add_node_arguments(p)
@@ -337,3 +344,70 @@ def test_rerun_sink_logs_verdict_text_and_scores(tmp_path):
     recs = read_diagnoses(tmp_path / "log")
     assert [r["status"] for r in recs] == ["ok", "failed"] and recs[0]["findings"][0]["cause"] == "friction"
     assert np.isnan(_diag().noise_rad_s) and recs[0]["noise_rad_s"] is None  # strict JSON
+
+
+# ---- the learned wheel as a finding of the node's diagnosis -----------------------------------
+def _wheel_session(path, tooth_error_deg, runout=1e-4, seed=11):
+    from monitor.bench.effects import Effects
+    from monitor.bench.output import write_recording
+    from monitor.bench.runner import run_session
+    from monitor.bench.session import Phase, SessionSpec
+    from monitor.engine.config import load_engine
+
+    spec = SessionSpec(phases=(Phase("cranking", 250.0, 12), Phase("motored", 1500.0, 40),
+                               Phase("fired", 3000.0, 40, intake_pressure_pa=1e5)))
+    eff = Effects.from_any({"jitter_ns": 10.0, "tooth_error_deg": tooth_error_deg, "runout": runout})
+    write_recording(path, run_session(load_engine(), spec, eff, seed=seed))
+
+
+@pytest.fixture(scope="module")
+def bad_wheel(tmp_path_factory):
+    """A wheel with 0.03 deg rms tooth errors: the learned estimate, the fired phase through
+    the chain with and without the correction."""
+    from monitor.analysis import learn_wheel_errors, segment_events
+    from monitor.signal.chain import SignalOptions
+    from replay.mcap_io import read_recording
+
+    path = tmp_path_factory.mktemp("wheel") / "bad_wheel.mcap"
+    _wheel_session(path, 0.03)
+    rec = read_recording(path)
+    opts = SignalOptions(cycles_per_block=10, pitch_learning="off")
+    segs, _ = segment_events(rec.engine, rec.events, opts)
+    est, info = learn_wheel_errors(rec.engine, rec.events, segs, rec.engine.engine.compression_ratio, opts)
+    assert info["learned"], info
+    corr, _ = segment_events(rec.engine, rec.events, opts, wheel=est)
+    fired = [s for s in segs if s.mode == "fired"][0]
+    fired_c = [s for s in corr if s.mode == "fired"][0]
+    return rec.engine, est, fired, fired_c
+
+
+def test_uncorrected_blocks_reproduce_the_uncorrected_chain(bad_wheel):
+    """What the node reconstructs from its corrected blocks is what the chain reports without
+    the correction (the wheel's effect is ~2 rad/s rms on the 1-deg raw mean)."""
+    from monitor.diagnose.online import uncorrected_blocks
+
+    cfg, est, fired, fired_c = bad_wheel
+    rec = uncorrected_blocks(cfg, fired_c.blocks, est)
+    for r, raw, c in zip(rec, fired.blocks, fired_c.blocks):
+        effect = np.sqrt(np.mean((raw.omega_raw_rad_s - c.omega_raw_rad_s) ** 2))
+        err = np.sqrt(np.mean((r.omega_raw_rad_s - raw.omega_raw_rad_s) ** 2))
+        assert effect > 0.5 and err < 0.01 * effect, (effect, err)
+        assert r.smoothing_lambda == pytest.approx(raw.smoothing_lambda, rel=0.5)
+
+
+def test_the_online_diagnosis_names_a_bad_wheel(bad_wheel):
+    """The node's diagnosis (corrected blocks + the applied estimate) names the learned wheel
+    as ``monitor diagnose`` does from the two passes of a recording."""
+    from monitor.diagnose.online import DiagnosisSnapshot, diagnose_blocks
+
+    cfg, est, fired, fired_c = bad_wheel
+    snap = DiagnosisSnapshot(index=0, cfg=cfg, op_id=2, fired_op=fired_c.op, fired=list(fired_c.blocks),
+                             block_indices=list(range(len(fired_c.blocks))), t_start_ns=0, t_end_ns=1,
+                             wheel_estimate=est)
+    res = diagnose_blocks(snap)
+    assert res["verdict"] == "tooth_pitch", [(f["cause"], round(f["score"], 2)) for f in res["findings"][:3]]
+    top = res["findings"][0]
+    assert "wheel learned" in top["evidence"] and top["residual_rms_after_rad_s"] < top["residual_rms_before_rad_s"]
+    # without the estimate the corrected data hold no wheel finding
+    snap.wheel_estimate = None
+    assert diagnose_blocks(snap)["verdict"] != "tooth_pitch"

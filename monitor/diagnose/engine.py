@@ -37,9 +37,10 @@ from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
 from ..engine.geometry import Geometry
 from ..identify.lm import fit
+from ..signal.smoothing import periodic_smoothing_spline
 from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, runout_amplitude,
                     tooth_rms_deg, wheel_basis)
-from .signatures import (cycle_misfire_events, load_ripple_line, order_spectrum, signature_text,
+from .signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum, signature_text,
                          window_energy)
 
 CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
@@ -155,6 +156,7 @@ class Spec:
     hi: list[float]
     build: Callable[[np.ndarray], Params]
     describe: str
+    fit_torque: bool = True  # the measured mean load torque as one more residual (when measured)
 
 
 class Diagnoser:
@@ -243,7 +245,7 @@ class Diagnoser:
         sf = self.sigma / self.trace_w
         blocks_a, blocks_b = [(mf / sf)[:, None] * W], [(yf - mf) / sf]
         tail = []
-        if self.sigma_t is not None:
+        if self.sigma_t is not None and spec.fit_torque:
             tail.append((d.load_torque_nm - tf) / self.sigma_t)
         if self.wheel_ref is not None and self.sigma_tm is not None:
             tail.append((d.motored_load_torque_nm - self._motored_ripple(P)[1]) / self.sigma_tm)
@@ -327,8 +329,18 @@ class Diagnoser:
     # ---- model variants -------------------------------------------------------------------
     def base_spec(self) -> Spec:
         m0, d0 = self.ref
-        return Spec("base", "none", ["form_factor", "duration_deg"], [m0, d0], [m0 * 0.5, d0 * 0.7],
-                    [m0 * 1.5, d0 * 1.3], lambda x: Params(x[0], x[1]), "shared Wiebe m and duration")
+        # the start values are correlations (Bonatesta, Lindstrom), the box around them wide:
+        # real and simulated engines burn 30 % longer than Lindstrom at part load (the bench
+        # does), and a box edge near the truth pins the fit and hides every gain
+        # does), and a box edge near the truth pins the fit and hides every gain; combustion
+        # must end 2 deg before exhaust valve opening (the cycle model refuses later ends)
+        op = self.d.op
+        soc = op.soc_deg_atdc if op.soc_deg_atdc is not None else \
+            -op.ignition_deg_btdc + self.d.cfg.model.ignition_delay_deg
+        d_max = min(d0 * 2.0, self.d.cfg.valves.exhaust_open_deg - soc - 2.0)
+        return Spec("base", "none", ["form_factor", "duration_deg"], [m0, min(d0, 0.9 * d_max)],
+                    [m0 * 0.4, min(d0 * 0.5, 0.5 * d_max)], [m0 * 2.5, d_max], lambda x: Params(x[0], x[1]),
+                    "shared Wiebe m and duration")
 
     def specs(self, base_x: np.ndarray) -> list[Spec]:
         cfg = self.d.cfg
@@ -551,37 +563,65 @@ class Diagnoser:
             return out
         ev = cycle_misfire_events(d.cycles, d.cfg)
         if ev["count"] > 0:
-            keep = ~ev["cycle_has_misfire"]
             # the cleaned average = the chain's (wheel-corrected, smoothed) average plus the
-            # change that dropping the misfiring cycles makes to the raw cycle mean (the wheel
-            # errors are the same in every cycle and cancel in that difference)
-            from ..signal.smoothing import periodic_smoothing_spline
-            delta = d.cycles[keep].mean(axis=0) - d.cycles.mean(axis=0)
+            # change that dropping the misfiring cycles and the kept cycles' slow drift (the
+            # dynamometer's speed recovery after each misfire) makes to the raw cycle mean (the
+            # wheel errors are the same in every cycle and cancel in that difference)
+            clean = drift_free_mean(d.cycles, d.cycle_t_s, ~ev["cycle_has_misfire"])
+            delta = clean["mean"] - d.cycles.mean(axis=0)
             delta -= delta.mean()  # the model runs at the measured mean speed: compare shapes
             if d.smoothing_lambda > 0:
                 delta = periodic_smoothing_spline(delta, 1.0, d.smoothing_lambda).values
             y = d.trace_all + delta
-            saved = d.trace_all
-            d.trace_all = y
-            fc = self.fit(base, "all", x0=fit_all.x)
-            om = self.trace_after(base, fc.x)
-            tl = self.model.omega(base.build(fc.x))[1]
-            d.trace_all = saved
-            after = self._params(base, fc.x, tl) | {"misfires": int(ev["count"]),
-                                                    "misfire_cylinders": ev["cylinders"]}
+            # the measured mean torque is left out: it holds the misfiring cycles (and the
+            # recoveries) in proportions the recording does not give (which window the dyno
+            # averaged, or whether it reports the set balance), the cleaned trace does not
+            n_cyc = len(d.cycles)
+            spec = replace(base, name="misfire", cause="misfire", x0=list(fit_all.x), fit_torque=False,
+                           describe="misfiring cycles detected and excluded before averaging, the kept cycles' "
+                                    "speed drift (the dynamometer's recovery) removed; fitted without the "
+                                    "measured mean torque, which still holds the misfires")
+            fc = self._fit_on(y, spec, fit_all.x)
+            saved, d.trace_all = d.trace_all, y
+            try:
+                om = self.trace_after(spec, fc.x)
+            finally:
+                d.trace_all = saved
+            tl = self.model.omega(spec.build(fc.x))[1]
+            after = self._params(spec, fc.x, tl) | {"misfires": int(ev["count"]), "misfire_cylinders": ev["cylinders"],
+                                                    "cycles_used": int(clean["used"].sum()), "cycles": n_cyc}
             score = ev["score"]
-            out.append(Finding("misfire", score, ev["text"], "misfiring cycles detected and excluded before averaging",
+            out.append(Finding("misfire", score, ev["text"], spec.describe,
                                rms_before, float(np.sqrt(np.mean((y - om) ** 2))), params_before, after,
                                omega_after=om))
         lr = load_ripple_line(d.cycles, d.cycle_t_s, d.op.speed_rpm, self.model.j1 + self.model.j2)
         if lr is not None:
+            # the combustion refit on the average without what the line leaves in it; the
+            # residuals reported are the cycle-resolved ones (where the line is)
+            leak = lr["mean_leak_rad_s"] - lr["mean_leak_rad_s"].mean()
+            if d.smoothing_lambda > 0:
+                leak = periodic_smoothing_spline(leak, 1.0, d.smoothing_lambda).values
+            fc = self._fit_on(d.trace_all - leak, base, fit_all.x)
+            tl = self.model.omega(base.build(fc.x))[1]
             out.append(Finding("load_ripple", lr["score"], lr["text"],
-                               "load-torque ripple of identified frequency and amplitude (cycle-resolved)",
+                               "load-torque ripple of identified frequency and amplitude (cycle-resolved), "
+                               "its leak into the averaged cycle removed before the combustion refit",
                                lr["rms_before"], lr["rms_after"], params_before,
-                               {"ripple_frequency_hz": lr["frequency_hz"],
-                                "ripple_torque_amplitude_nm": lr["torque_amplitude_nm"],
-                                "ripple_speed_amplitude_rad_s": lr["speed_amplitude_rad_s"]}))
+                               self._params(base, fc.x, tl) | {
+                                   "ripple_frequency_hz": lr["frequency_hz"],
+                                   "ripple_torque_amplitude_nm": lr["torque_amplitude_nm"],
+                                   "ripple_speed_amplitude_rad_s": lr["speed_amplitude_rad_s"],
+                                   "ripple_leak_rms_rad_s": float(np.sqrt(np.mean(leak ** 2)))}))
         return out
+
+    def _fit_on(self, trace: np.ndarray, spec: Spec, x0):
+        """Fit ``spec`` on all data with the fired trace replaced by ``trace`` (a cleaned
+        average); the input is restored afterwards."""
+        saved, self.d.trace_all = self.d.trace_all, trace
+        try:
+            return self.fit(spec, "all", x0=x0)
+        finally:
+            self.d.trace_all = saved
 
     def _precedence(self, findings: list[Finding]) -> list[Finding]:
         """Cycle-resolved evidence explains the averages: misfiring cycles of a cylinder make
@@ -647,12 +687,14 @@ def base_fit_of(data: "DiagnosisInput") -> dict:
 
 
 def _halves(blocks):
-    w = np.array([b.cycles_used for b in blocks], float)
-    tr = np.vstack([b.omega_rad_s for b in blocks])
-    a = np.average(tr[0::2], axis=0, weights=w[0::2])
-    b = np.average(tr[1::2], axis=0, weights=w[1::2])
-    lam = float(np.average([bl.smoothing_lambda for bl in blocks], weights=w))
-    return a, b, np.average(tr, axis=0, weights=w), lam
+    """(A, B, all, lambda): A and B from the even and odd blocks, all three smoothed with the
+    lambda of all blocks (one measurement operator for the three, ``analysis.block_average``)."""
+    from ..analysis import block_average
+
+    all_, lam, _ = block_average(blocks)
+    a = block_average(blocks, slice(0, None, 2), lam)[0]
+    b = block_average(blocks, slice(1, None, 2), lam)[0]
+    return a, b, all_, lam
 
 
 def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,
@@ -675,12 +717,7 @@ def diagnosis_input(cfg: EngineConfig, fired_segment, cranking_segment=None, mot
     blocks = fired_segment.blocks
     if len(blocks) < 2:
         raise ValueError("diagnosis needs at least two averaged blocks of the fired phase (held-out check)")
-    w = np.array([b.cycles_used for b in blocks], float)
-    tr = np.vstack([b.omega_rad_s for b in blocks])
-    a = np.average(tr[0::2], axis=0, weights=w[0::2])
-    b = np.average(tr[1::2], axis=0, weights=w[1::2])
-    all_ = np.average(tr, axis=0, weights=w)
-    lam = float(np.average([bl.smoothing_lambda for bl in blocks], weights=w))
+    a, b, all_, lam = _halves(blocks)
     speed = cycle_mean_speed_rpm(all_)
     op = op or inputs_from_op(fired_segment.op, speed)
     op = replace(op, speed_rpm=speed)

@@ -16,7 +16,8 @@ The fired blocks are split into halves A/B (even/odd blocks) by
 :func:`~monitor.diagnose.engine.diagnose_segments`, exactly as for a recording; the cranking
 phase gives the compression ratio test; the wheel mode is ``"chain"`` (the node's blocks
 come wheel-corrected once it has learned the wheel in a motored phase; ``wheel_learned`` is
-False when any fired block was not corrected, so wheel causes are ranked first then).
+False when any fired block was not corrected, so wheel causes are ranked first then). A
+learned wheel worse than a good wheel is a finding of its own, as in ``monitor diagnose``.
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from ..engine.config import EngineConfig
 from ..results import FINDING_KEYS, DiagnosisResult
@@ -55,6 +58,7 @@ class DiagnosisSnapshot:
     motored_op: OperatingPoint | None = None
     t_due: float = 0.0
     wheel_reference_cr: float | None = None  # CR of the model ripple the node learned the wheel against
+    wheel_estimate: object | None = None  # the applied WheelEstimate (a copy), for the learned-wheel finding
 
     @property
     def wheel_learned(self) -> bool:
@@ -62,16 +66,52 @@ class DiagnosisSnapshot:
 
 
 def diagnose_blocks(s: DiagnosisSnapshot) -> dict:
-    """``diagnose_segments`` on the snapshot's blocks (the documented diagnosis dict)."""
+    """``diagnose_segments`` on the snapshot's blocks (the documented diagnosis dict), with
+    the learned wheel as a finding of its own when the node applied one (as ``monitor
+    diagnose`` does for a recording; the uncorrected fired trace is reconstructed from the
+    corrected blocks, :func:`uncorrected_blocks`)."""
     from ..analysis import Segment
     from . import engine
+    from .run import learned_wheel_finding
 
     fired = Segment(s.fired_op or OperatingPoint(mode="fired"), blocks=list(s.fired))
     crank = Segment(s.cranking_op or OperatingPoint(mode="cranking"), blocks=list(s.cranking)) if s.cranking else None
     mot = Segment(s.motored_op or OperatingPoint(mode="motored"), blocks=list(s.motored)) \
         if len(s.motored) >= 2 else None
-    return engine.diagnose_segments(s.cfg, fired, crank, mot, wheel_mode="chain", wheel_learned=s.wheel_learned,
-                                    wheel_reference_cr=s.wheel_reference_cr)
+    res = engine.diagnose_segments(s.cfg, fired, crank, mot, wheel_mode="chain", wheel_learned=s.wheel_learned,
+                                   wheel_reference_cr=s.wheel_reference_cr)
+    if s.wheel_estimate is not None and s.wheel_learned:
+        raw = Segment(fired.op, blocks=uncorrected_blocks(s.cfg, s.fired, s.wheel_estimate))
+        learned_wheel_finding(s.cfg, res, s.wheel_estimate, raw)
+    return res
+
+
+def uncorrected_blocks(cfg: EngineConfig, blocks: list, est) -> list:
+    """The wheel-corrected averaged blocks as the chain would have reported them without
+    the correction ``est``: each block's raw mean plus what the tooth errors do to the
+    chain's reconstruction of it (edge times at the true tooth angles, reconstructed at
+    the nominal ones, ``MeasurementOperator``), its cycle traces scaled by the same relative
+    change, smoothed by the block's rule."""
+    from dataclasses import replace
+
+    from ..identify.measurement import MeasurementOperator
+    from ..signal.smoothing import periodic_smoothing_spline
+
+    op = MeasurementOperator(cfg, 0.0)
+    err = np.asarray(est.tooth_error_deg, dtype=float)
+    out = []
+    for b in blocks:
+        corr = np.asarray(b.omega_raw_rad_s, dtype=float)
+        raw = corr + op(corr, err) - op(corr)
+        cycles = np.asarray(b.cycle_omega_rad_s, dtype=float) * (raw / corr)[None, :]
+        # the chain's smoothing rule on the uncorrected block (the wheel pattern is signal to
+        # it, the same in every cycle: a fixed lambda of the corrected block would smooth it away)
+        rule = getattr(b, "smoothing_rule", "fixed")
+        sm = periodic_smoothing_spline(raw, 1.0, rule if rule in ("risk", "gcv") else float(b.smoothing_lambda),
+                                       cycles=cycles)
+        out.append(replace(b, omega_raw_rad_s=raw, omega_rad_s=sm.values, smoothing_lambda=sm.lam,
+                           cycle_omega_rad_s=cycles))
+    return out
 
 
 def _base(s: DiagnosisSnapshot) -> dict:
@@ -170,5 +210,5 @@ class DiagnosisRunner:
         return not t.is_alive()
 
 
-__all__ = ["DiagnosisSnapshot", "DiagnosisRunner", "diagnose_blocks", "result_from", "failed_from",
+__all__ = ["DiagnosisSnapshot", "DiagnosisRunner", "diagnose_blocks", "uncorrected_blocks", "result_from", "failed_from",
            "lower_thread_priority", "DIAGNOSIS_NICE"]

@@ -65,7 +65,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
                             wheel_learned=bool(wheel.get("learned")) if wheel_mode == "chain" else True,
                             wheel_reference_cr=ref_cr)
     if segs_raw is not None and est is not None:
-        _learned_wheel_finding(cfg, res, est, segs_raw[segs.index(fired)])
+        learned_wheel_finding(cfg, res, est, segs_raw[segs.index(fired)])
     res["wheel"] = wheel
     res["recording"] = str(path)
     res["wall_time_s"] = time.perf_counter() - t0
@@ -76,12 +76,14 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     return res
 
 
-def _learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
+def learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
     """The wheel the chain learned in the motored phase as a finding of its own, when it is
     worse than a good production wheel (pitch ``TOOTH_PITCH_MIN_DEG`` rms, run-out
     ``RUNOUT_MIN_REL``): the extension is the learned correction, its gain the base fit on
     the uncorrected against the corrected fired trace (held-out chi2 in the corrected
-    trace's noise units, as for every other candidate)."""
+    trace's noise units, as for every other candidate). ``fired_raw``: the fired segment as
+    the chain reports it without the wheel correction. Adds the finding to ``res`` and
+    re-ranks it (in place)."""
     import math
 
     import numpy as np

@@ -95,6 +95,38 @@ def cycle_misfire_events(cycles: np.ndarray, cfg: EngineConfig, z_threshold: flo
             "z_min": float(z.min())}
 
 
+def drift_free_mean(cycles: np.ndarray, t_start_s: np.ndarray, keep: np.ndarray, window_deg: int = 30) -> dict:
+    """Mean cycle of the ``keep`` cycles with each cycle's slow speed drift removed.
+
+    A speed-controlled dynamometer answers a misfire (or any torque step) with a recovery
+    over a few cycles; in those cycles the speed ramps, and an average without the
+    misfiring cycles is no longer periodic (the ramps no longer cancel). The drift over
+    cycle c is the change of its start level to the next cycle's (mean over the first
+    ``window_deg`` degrees of both: same crank phase, so the engine's own ripple cancels);
+    a linear ramp of that size, centred on the cycle, is subtracted. Cycles without a
+    consecutive successor (end of the data, a gap) are left out. Returns
+    ``{"mean": (720,), "used": bool mask, "drift_rad_s": per-cycle drift (nan unused)}``.
+    """
+    c = np.asarray(cycles, float)
+    t = np.asarray(t_start_s, float)
+    keep = np.asarray(keep, bool)
+    n, npts = c.shape
+    if n < 2:
+        raise ValueError("drift_free_mean needs at least two consecutive cycles")
+    dt = np.diff(t)
+    period = float(np.median(dt))
+    consecutive = np.abs(dt - period) < 0.25 * period
+    level = c[:, :window_deg].mean(axis=1)
+    drift = np.full(n, np.nan)
+    drift[:-1] = np.where(consecutive, level[1:] - level[:-1], np.nan)
+    used = keep & np.isfinite(drift)
+    if not used.any():
+        raise ValueError("no kept cycle has a consecutive successor: the drift cannot be measured")
+    ramp = (np.arange(npts) + 0.5) / npts - 0.5
+    clean = c[used] - drift[used, None] * ramp[None, :]
+    return {"mean": clean.mean(axis=0), "used": used, "drift_rad_s": np.where(used, drift, np.nan)}
+
+
 RIPPLE_SCORE_PER_FRACTION = 10.0  # score 1.0 (the acceptance level) = 10 % of held-out variance explained
 
 
@@ -109,7 +141,8 @@ def load_ripple_line(cycles: np.ndarray, t_start_s: np.ndarray, speed_rpm: float
     Slow speed drift (the dyno's speed controller settling) is removed first by a cubic
     trend in time, and the search starts at 0.3 x the cycle frequency (``fmin_hz``), above
     the speed-control bandwidth. Returns None when no line stands out of the periodogram
-    (peak < 25 x median).
+    (peak < 25 x median). ``mean_leak_rad_s`` (720,): what the line leaves in the mean cycle
+    (its per-angle mean over the cycles, fitted jointly with the mean).
     """
     c = np.asarray(cycles, float)
     t0 = np.asarray(t_start_s, float)
@@ -163,6 +196,17 @@ def load_ripple_line(cycles: np.ndarray, t_start_s: np.ndarray, speed_rpm: float
     r_o, b_o = rss(odd, fit_sin(even))
     r_e, b_e = rss(even, fit_sin(odd))
     coef = fit_sin(np.ones(c.shape[0], bool))
+    # the same line as seen by the averaged cycle: the residual above is each cycle minus the
+    # mean cycle, so the line's own mean over cycles at each angle (what the average keeps of
+    # it) was taken out with the mean; fitted jointly with a free mean cycle (regressors
+    # demeaned per angle), and that per-angle mean of the line is what it leaks into the average
+    ph = 2 * np.pi * f_best * t
+    Xc, Xs = np.cos(ph), np.sin(ph)
+    A = np.vstack([(Xc - Xc.mean(axis=0)).ravel(), (Xs - Xs.mean(axis=0)).ravel()]).T
+    coef, *_ = np.linalg.lstsq(A, y.ravel(), rcond=None)
+    t_full = t0[:, None] + np.arange(c.shape[1])[None, :] * sec_per_deg
+    ph_full = 2 * np.pi * f_best * t_full
+    leak = (coef[0] * np.cos(ph_full) + coef[1] * np.sin(ph_full)).mean(axis=0)
     amp = float(math.hypot(*coef))
     n_pts = y.size
     # per-point noise of a single cycle trace, from the cycle residual itself
@@ -173,6 +217,7 @@ def load_ripple_line(cycles: np.ndarray, t_start_s: np.ndarray, speed_rpm: float
             # rigid crank train: a torque ripple T sin(2 pi f t) moves omega by T / (J 2 pi f)
             "torque_amplitude_nm": amp * 2 * np.pi * f_best * j_total_kgm2,
             "score": float(score), "rms_before": float(np.sqrt((b_o + b_e) / n_pts)),
+            "mean_leak_rad_s": leak,
             "rms_after": float(np.sqrt((r_o + r_e) / n_pts)),
             "text": f"line at {f_best:.2f} Hz ({f_best / f_cycle:.3f} x cycle frequency) in the cycle-to-cycle "
                     f"residual, {amp:.3e} rad/s; held-out variance explained {gain / max(b_o + b_e, 1e-30) * 100:.1f} %"}

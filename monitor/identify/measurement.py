@@ -29,12 +29,23 @@ class MeasurementOperator:
 
     def __init__(self, cfg: EngineConfig, smoothing_lambda: float = 0.0):
         lay = WheelLayout.from_config(cfg)
-        edges = np.concatenate([t0 + lay.tooth_angle_deg for t0 in lay.tooth0_crank_angle_deg])
-        edges = np.sort(np.mod(edges, 720.0))
+        raw = np.concatenate([np.mod(t0 + lay.tooth_angle_deg, 720.0) for t0 in lay.tooth0_crank_angle_deg])
+        order = np.argsort(raw, kind="stable")
+        edges = raw[order]
         self.edges = np.concatenate([edges - 720.0, edges, edges + 720.0])
+        # physical tooth of each edge (same order as self.edges)
+        tooth = np.tile(np.arange(lay.tooth_angle_deg.size), len(lay.tooth0_crank_angle_deg))
+        self._edge_tooth = np.tile(tooth[order], 3)
         self.grid = np.arange(720.0)
         self.lam = float(smoothing_lambda)
         self._filt = 1.0 / (1.0 + self.lam * penalty_eigenvalues(720, 1.0)) if self.lam > 0 else None
+
+    def _edge_errors(self, tooth_error_deg: np.ndarray) -> np.ndarray:
+        err = np.asarray(tooth_error_deg, dtype=float)
+        if err.shape != (int(self._edge_tooth.max()) + 1,):
+            raise ValueError(f"tooth_error_deg must have one value per tooth ({int(self._edge_tooth.max()) + 1}), "
+                             f"got shape {err.shape}")
+        return err[self._edge_tooth]
 
     # staged form shared with other measurements (e.g. the real engine's interval means):
     # ``to_grid(sample(omega))`` is the reported trace, ``sample_angles_deg`` where the
@@ -49,14 +60,18 @@ class MeasurementOperator:
     def to_grid(self, values: np.ndarray) -> np.ndarray:
         return values
 
-    def __call__(self, omega_rad_s: np.ndarray) -> np.ndarray:
+    def __call__(self, omega_rad_s: np.ndarray, tooth_error_deg: np.ndarray | None = None) -> np.ndarray:
+        """``tooth_error_deg`` (per physical tooth, tooth 0 first): the teeth sit at their
+        nominal angles plus these errors, the reconstruction assumes the nominal ones (what
+        an uncorrected chain reports for a wheel with those errors)."""
         om = np.asarray(omega_rad_s, dtype=float)
         slow = CubicSpline(np.arange(721.0), np.append(1.0 / om, 1.0 / om[0]), bc_type="periodic")
         tint = slow.antiderivative()
         per = float(tint(720.0))
         e = self.edges
-        k = np.floor(e / 720.0)
-        t = (tint(e - 720.0 * k) + k * per) * DEG
+        true = e if tooth_error_deg is None else e + self._edge_errors(tooth_error_deg)
+        k = np.floor(true / 720.0)
+        t = (tint(true - 720.0 * k) + k * per) * DEG
         out = cubic_speed(e, t, self.grid)
         if self._filt is not None:
             out = np.fft.irfft(np.fft.rfft(out) * self._filt, 720)
