@@ -199,4 +199,3 @@ def load_estimate_into_state(state: tuple, est: WheelEstimate, layout: WheelLayo
         learn[3] = 0.0
         fst[K.AB_M2_A] = fst[K.AB_M2_B] = fst[K.AB_C] = 0.0
     ist[K.N_LEARN] = est.revolutions
-
