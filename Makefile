@@ -51,6 +51,7 @@ demo: $(STAMP)
 
 diagnose-eval: $(STAMP)
 	$(PY) -m monitor.diagnose.evaluate --n 50 --out benchmarks/results/diagnose_eval
+	$(PY) -m monitor.diagnose.evaluate --n 20 --variant other --out benchmarks/results/diagnose_eval_other
 
 genset: $(STAMP)
 	$(PY) -m benchmarks.genset_study

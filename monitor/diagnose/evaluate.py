@@ -22,6 +22,14 @@ CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cyl
           "tooth_pitch", "runout", "load_ripple", "heat_transfer")
 USUAL = {"jitter_ns": 10.0, "tooth_error_deg": 0.01, "runout": 1e-4, "cov_form_factor": 0.03}
 OPERATING_POINTS = ((3000.0, 1.0), (2500.0, 0.8), (3500.0, 1.0))
+#: a check against what the thresholds were set on: other imperfections (twice the jitter,
+#: 5 % COV of m plus 3 % of duration and 0.5 deg of start, a worse but still good wheel)
+#: at operating points the default set never uses (``--variant other``)
+VARIANTS = {
+    "default": (USUAL, OPERATING_POINTS),
+    "other": ({"jitter_ns": 20.0, "tooth_error_deg": 0.012, "runout": 1.5e-4, "cov_form_factor": 0.05,
+               "cov_duration": 0.03, "soc_jitter_deg": 0.5}, ((2000.0, 0.6), (4000.0, 1.0))),
+}
 
 
 def draw_effect(cause: str, rng: random.Random) -> dict:
@@ -49,7 +57,8 @@ def draw_effect(cause: str, rng: random.Random) -> dict:
     raise ValueError(cause)
 
 
-def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: float, motored: bool = True) -> dict:
+def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: float, motored: bool = True,
+                   usual: dict | None = None) -> dict:
     from monitor.bench.effects import Effects
     from monitor.bench.output import write_recording
     from monitor.bench.runner import run_session
@@ -57,7 +66,7 @@ def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: fl
     from monitor.engine.config import load_engine
 
     rng = random.Random(seed)
-    effects = dict(USUAL)
+    effects = dict(USUAL if usual is None else usual)
     hidden = draw_effect(cause, rng)
     effects.update(hidden)
     phases = [Phase("cranking", 250.0, 24)]
@@ -157,19 +166,22 @@ def summarize(rows: list[dict], causes=CAUSES) -> tuple[dict, list[str]]:
     return result, lines
 
 
-def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES) -> dict:
+def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES, variant: str = "default") -> dict:
     from monitor.diagnose.run import diagnose_recording, public_json
 
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; known: {sorted(VARIANTS)}")
+    usual, points = VARIANTS[variant]
     out.mkdir(parents=True, exist_ok=True)
     rng = random.Random(seed)
     rows = []
     for i in range(n):
         cause = causes[i % len(causes)]
-        sp, ld = OPERATING_POINTS[(i // len(causes)) % len(OPERATING_POINTS)]
+        sp, ld = points[(i // len(causes)) % len(points)]
         s = rng.randrange(1 << 30)
         path = out / f"hidden_{i:03d}.mcap"
         t0 = time.perf_counter()
-        truth = make_recording(path, cause, s, sp, ld)
+        truth = make_recording(path, cause, s, sp, ld, usual=usual)
         gain = None
         try:
             res = public_json(diagnose_recording(path))
@@ -187,6 +199,7 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES) -> dict:
         print(json.dumps(row), flush=True)
         path.unlink(missing_ok=True)
     result, lines = summarize(rows, causes)
+    result["variant"] = {"name": variant, "usual": usual, "operating_points": points}
     (out / "confusion.json").write_text(json.dumps(result, indent=1))
     (out / "confusion.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -199,8 +212,10 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=50)
     ap.add_argument("--out", default="benchmarks/results/diagnose_eval")
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--variant", default="default", choices=sorted(VARIANTS),
+                    help="usual imperfections and operating points (other: not those the thresholds were set on)")
     a = ap.parse_args(argv)
-    evaluate(a.n, Path(a.out), a.seed)
+    evaluate(a.n, Path(a.out), a.seed, variant=a.variant)
     return 0
 
 
