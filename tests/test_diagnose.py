@@ -16,7 +16,8 @@ import pytest
 from monitor.diagnose.evaluate import fired_truth, gain_of, make_recording
 from monitor.diagnose.model import apply_torsion, split_inertia, torsion_transfer
 from monitor.diagnose.run import diagnose_recording
-from monitor.diagnose.signatures import cycle_misfire_events, load_ripple_line, order_spectrum
+from monitor.diagnose.signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum,
+                                         pressure_channel_summary, pressure_imep)
 
 
 def test_torsion_transfer_limits(engine):
@@ -50,6 +51,52 @@ def test_misfire_events_found_and_not_invented(engine):
     ev = cycle_misfire_events(cycles, engine)
     assert ev["count"] == 1 and ev["cylinders"] == {3: 1}
     assert ev["cycle_has_misfire"][17]
+
+
+def test_drift_free_mean_removes_the_recovery_ramps():
+    """After each misfire a speed controller recovers over a few cycles: ramps that no longer
+    cancel in an average without the misfiring cycles. The drift-free mean of the kept
+    cycles is the periodic shape again (up to its level), the plain mean is not."""
+    ang = np.arange(720.0)
+    shape = 0.5 * np.sin(np.radians(2 * ang)) + 0.1 * np.cos(np.radians(3 * ang))
+    n, period = 60, 0.04
+    level = np.zeros(n + 1)  # speed at each cycle start: -4 rad/s at a misfire, then recovery
+    mis = np.zeros(n, bool)
+    mis[5::10] = True
+    for c in range(n):
+        level[c + 1] = level[c] + (-4.0 if mis[c] else 0.5 * -level[c])
+    u = (ang + 0.5) / 720.0
+    cycles = 314 + shape + level[:-1, None] + np.diff(level)[:, None] * u[None, :]
+    t0 = np.arange(n) * period
+    out = drift_free_mean(cycles, t0, ~mis)
+    err = out["mean"] - out["mean"].mean() - (shape - shape.mean())
+    plain = cycles[~mis].mean(axis=0)
+    err_plain = plain - plain.mean() - (shape - shape.mean())
+    # left: the level is read over the first 30 deg of each cycle, whose mean sits 2 % into
+    # the cycle, so 2 % of each change of drift leaks in (measured: 3.2 % of the plain error)
+    assert np.sqrt(np.mean(err ** 2)) < 0.05 * np.sqrt(np.mean(err_plain ** 2)), (err.std(), err_plain.std())
+    assert not out["used"][mis].any() and not out["used"][-1]  # the last cycle has no successor
+    # a gap (a lost cycle) breaks the succession: that cycle is left out, nothing else
+    t_gap = t0.copy()
+    t_gap[30:] += period
+    assert not drift_free_mean(cycles, t_gap, ~mis)["used"][29]
+    with pytest.raises(ValueError, match="two consecutive cycles"):
+        drift_free_mean(cycles[:1], t0[:1], np.ones(1, bool))
+
+
+def test_load_ripple_leak_is_the_lines_mean_over_cycles():
+    """What a line off the cycle harmonics leaves in the mean cycle is its per-angle mean over
+    the cycles; load_ripple_line estimates it jointly with the mean."""
+    rng = np.random.default_rng(2)
+    n, rpm = 40, 3000.0
+    t0 = np.arange(n) * 0.04
+    ang = np.arange(720.0)
+    t = t0[:, None] + ang[None, :] / (6 * rpm)
+    line = 0.05 * np.sin(2 * np.pi * 37.3 * t + 0.4)
+    cycles = 314 + 0.3 * np.sin(np.radians(2 * ang)) + line + rng.normal(0, 0.005, (n, 720))
+    lr = load_ripple_line(cycles, t0, rpm, 0.28)
+    true_leak = line.mean(axis=0)
+    assert np.sqrt(np.mean((lr["mean_leak_rad_s"] - true_leak) ** 2)) < 0.1 * np.sqrt(np.mean(true_leak ** 2))
 
 
 def test_load_ripple_line_frequency():
@@ -107,3 +154,43 @@ def test_hidden_effect_every_cause(tmp_path, cause, op):
         # closer to the bench truth than before the extension; "unchanged" (within 0.1 %)
         # passes only when the base fit was already within 1 % of the truth
         assert g["params_closer"] is True or (g["params_closer"] == "same" and g["param_err_before"] < 0.01), g
+
+
+def test_pressure_imep_is_the_models_net_imep_and_ignores_an_offset(engine):
+    """The pressure channel's IMEP (closed integral of p dV) of a model cycle is the model's
+    net IMEP; a sensor offset does not change it."""
+    from monitor.engine.cylinder import CycleInputs, CycleModel
+    from monitor.signal.types import PressureCycle
+
+    r = CycleModel(engine).run(CycleInputs(speed_rpm=3000.0))
+    p = np.asarray(r.pressure_pa)
+    # a window -360..359 deg ATDC as the bench publishes it
+    win = np.roll(p, 360)
+    cyc = [PressureCycle(cylinder=1, cycle=0, angle_start_deg=-360.0, step_deg=1.0, pressure_pa=win),
+           PressureCycle(cylinder=1, cycle=1, angle_start_deg=-360.0, step_deg=1.0, pressure_pa=win + 0.3e5),
+           PressureCycle(cylinder=2, cycle=0, angle_start_deg=-360.0, step_deg=1.0, pressure_pa=win[:500])]
+    imep = pressure_imep(engine, cyc)
+    assert set(imep) == {1}  # the short window is skipped
+    assert np.allclose(imep[1], r.imep_net_pa, rtol=2e-4)
+    s = pressure_channel_summary({1: np.r_[imep[1], 0.01 * imep[1][:1]]})
+    assert s["cylinders"][1]["misfiring_cycles"] == 1 and abs(s["imep_bar"] - r.imep_net_pa / 1e5) < 1e-3
+
+
+@pytest.mark.slow
+def test_pressure_channel_evidence_of_a_misfire(tmp_path):
+    """With the pressure channel recorded, the diagnosis reports its signature: the same
+    misfiring cycles as the speed-based detection, and the net IMEP of the burning cycles
+    within 1 % of the bench truth."""
+    seed = random.Random("misfire-pressure").randrange(1 << 30)
+    path = tmp_path / "misfire_p.mcap"
+    truth = make_recording(path, "misfire", seed, 2500.0, 0.8, pressure=True)
+    res = diagnose_recording(path)
+    assert res["verdict"] == "misfire"
+    pc = res["pressure_channel"]
+    mis = next(f for f in res["findings"] if f["cause"] == "misfire")
+    cyl = truth["hidden"]["misfire_cylinder"]
+    assert pc["cylinders"][cyl]["misfiring_cycles"] == mis["parameters_after"]["misfires"] >= 5
+    assert sum(c["misfiring_cycles"] for k, c in pc["cylinders"].items() if k != cyl) == 0
+    imep_truth = np.mean([t["imep_pa"] for t in fired_truth(path)]) / 1e5
+    assert abs(pc["imep_bar"] / imep_truth - 1.0) < 0.01, (pc["imep_bar"], imep_truth)
+    assert "pressure channel" in mis["evidence"]

@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         keep = {"findings": out["findings"], "verdict": out["verdict"]}
         keep.update({k: out[k] for k in ("noise_rad_s", "residual_rms_base_rad_s", "base_parameters", "wheel",
-                                         "wall_time_s", "plots") if k in out})
+                                         "wall_time_s", "plots", "pressure_channel") if out.get(k) is not None})
         json.dump(keep, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
         return 0
@@ -33,6 +33,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"verdict    {out['verdict']}")
     print(f"noise      {out['noise_rad_s']:.2e} rad/s per point (half trace); base residual "
           f"{out['residual_rms_base_rad_s']:.2e} rad/s rms")
+    pc = out.get("pressure_channel")
+    if pc:
+        cyl = ", ".join(f"{k}: {c['imep_bar']:.2f} bar ({c['misfiring_cycles']} misfiring)"
+                        for k, c in pc["cylinders"].items())
+        print(f"pressure   net IMEP of the burning cycles {cyl}; spread {pc['imep_spread_rel'] * 100:.1f} %")
     print("\nrank  cause                   score      rms before  rms after   accepted  extension")
     for i, f in enumerate(out["findings"], 1):
         print(f"{i:>4}  {f['cause']:<22} {f['score']:>9.3f}  {f['residual_rms_before_rad_s']:.3e}  "

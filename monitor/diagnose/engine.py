@@ -10,23 +10,30 @@ repeats in independent data, not noise; with no hidden effect the verdict is ``n
 Cycle-resolved evidence (misfire: single cycles with a collapsed expansion stroke; load
 ripple: a spectral line of the cycle-to-cycle residual at a frequency that is not a
 multiple of the cycle frequency) and the cranking phase (compression ratio) enter as
-their own tests. The reported gain is always measured: residual RMS before and after on
-the full trace, parameters before and after.
+their own tests. The reported gain is always measured: residual RMS before and after (on
+the full trace; for misfire on the cleaned average, for load ripple on the cycle-resolved
+residual), combustion parameters before and after (misfire and load ripple: refitted on
+the average cleaned of the misfiring cycles and the dyno's recovery drift, or of the
+line's leak into it).
 
-Wheel errors are not taken from the signal chain's learning (which needs the model to be
-right in the learning phase: a friction or compression-ratio error there is learned as a
-wheel error and then subtracted from the fired data). Instead every fit carries a common
-360-degree periodic relative speed pattern w (crank orders 1..29) shared by the motored
-and the fired phase, eliminated by linear least squares inside each evaluation (variable
-projection): what the wheel does is the same in both phases, what the engine does is not.
-Without a motored phase only the orders a balanced I4 barely excites (odd, >= 16) are
-free. The wheel causes are named from w itself when it exceeds what a good production
-wheel shows: ``TOOTH_PITCH_MIN_DEG`` rms tooth position, ``RUNOUT_MIN_REL`` first order.
+Wheel errors, ``wheel_mode="chain"`` (default): the signal chain learned them in the
+motored phase against the nominal model's ripple; whatever the nominal model gets wrong
+there was learned as wheel error too, so every variant predicts the corrected trace with
+the contamination its own hypothesis implies (``fired_omega``). A first order left in the
+fired residual is then not the wheel's (an eccentric wheel is the same in every phase);
+the learned wheel itself is a finding when it is worse than a good production wheel
+(``monitor.diagnose.run``). ``wheel_mode="joint"``: every fit carries a common 360-degree
+periodic relative speed pattern (crank orders 1..29) shared by the motored and the fired
+phase, eliminated by linear least squares inside each evaluation (variable projection);
+without a motored phase only the orders a balanced I4 barely excites (odd, >= 16) are
+free. Wheel causes are named above what a good production wheel shows:
+``TOOTH_PITCH_MIN_DEG`` rms tooth position, ``RUNOUT_MIN_REL`` first order.
 """
 from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from typing import Callable
 
@@ -40,8 +47,8 @@ from ..identify.lm import fit
 from ..signal.smoothing import periodic_smoothing_spline
 from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, runout_amplitude,
                     tooth_rms_deg, wheel_basis)
-from .signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum, signature_text,
-                         window_energy)
+from .signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum,
+                         pressure_channel_summary, pressure_imep, signature_text, window_energy)
 
 CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
           "tooth_pitch", "runout", "load_ripple", "heat_transfer")
@@ -127,6 +134,8 @@ class DiagnosisInput:
     # compression ratio of the model ripple the signal chain removed when it learned the wheel
     # in the motored phase (from cranking, else the declared one); None: not learned there
     wheel_reference_cr: float | None = None
+    # net IMEP of every fired cycle in the pressure channel, per cylinder, when recorded
+    pressure_imep_pa: dict | None = None
 
     @property
     def has_motored(self) -> bool:
@@ -331,7 +340,6 @@ class Diagnoser:
         m0, d0 = self.ref
         # the start values are correlations (Bonatesta, Lindstrom), the box around them wide:
         # real and simulated engines burn 30 % longer than Lindstrom at part load (the bench
-        # does), and a box edge near the truth pins the fit and hides every gain
         # does), and a box edge near the truth pins the fit and hides every gain; combustion
         # must end 2 deg before exhaust valve opening (the cycle model refuses later ends)
         op = self.d.op
@@ -436,6 +444,13 @@ class Diagnoser:
                     f.evidence += f"; run-out {size:.3g} (limit of a good wheel {RUNOUT_MIN_REL:g})"
                     if size <= RUNOUT_MIN_REL:
                         f.score = min(f.score, ACCEPT_SCORE)
+                    elif d.wheel_learned:
+                        # an eccentric wheel is a pure angle error, the same in every phase: the
+                        # chain learned and removed it in the motored phase, so a first order
+                        # left in the fired residual is not the wheel's (a learned wheel worse
+                        # than a good one is its own finding, monitor.diagnose.run)
+                        f.evidence += "; the wheel was learned in the motored phase: not the wheel's run-out"
+                        f.score = min(f.score, ACCEPT_SCORE)
                 elif f.cause == "tooth_pitch":
                     size = p.get("tooth_rms_deg", 0.0)
                     f.evidence += f"; tooth pattern {size:.3g} deg rms (limit {TOOTH_PITCH_MIN_DEG:g} deg)"
@@ -447,6 +462,7 @@ class Diagnoser:
         findings += self._cycle_findings(base, fit_all, rms_before, params_before)
         findings = self._physical_vetoes(findings)
         findings = self._precedence(findings)
+        pressure = self._pressure_evidence(findings, params_before) if d.pressure_imep_pa else None
         findings.sort(key=lambda f: f.score, reverse=True)
         for f in findings:
             if self.wheel_mode == "joint":
@@ -460,6 +476,7 @@ class Diagnoser:
                 "base_chi2_held_out": base_chi2_ho, "effective_points": self.df,
                 "base_parameters": params_before, "order_spectrum": spectrum,
                 "wheel_orders": list(self.orders), "motored_phase_used": d.has_motored,
+                "pressure_channel": pressure,
                 "model_evaluations": self.model.evaluations, "wall_time_s": time.perf_counter() - t0,
                 "timings_s": self.timings, "_residual_base": res_base, "_omega_base": om_base,
                 "_omega_after": {f.cause: f.omega_after for f in findings if f.omega_after is not None}}
@@ -581,12 +598,9 @@ class Diagnoser:
                            describe="misfiring cycles detected and excluded before averaging, the kept cycles' "
                                     "speed drift (the dynamometer's recovery) removed; fitted without the "
                                     "measured mean torque, which still holds the misfires")
-            fc = self._fit_on(y, spec, fit_all.x)
-            saved, d.trace_all = d.trace_all, y
-            try:
+            with self._fired_trace(y):
+                fc = self.fit(spec, "all", x0=fit_all.x)
                 om = self.trace_after(spec, fc.x)
-            finally:
-                d.trace_all = saved
             tl = self.model.omega(spec.build(fc.x))[1]
             after = self._params(spec, fc.x, tl) | {"misfires": int(ev["count"]), "misfire_cylinders": ev["cylinders"],
                                                     "cycles_used": int(clean["used"].sum()), "cycles": n_cyc}
@@ -601,7 +615,8 @@ class Diagnoser:
             leak = lr["mean_leak_rad_s"] - lr["mean_leak_rad_s"].mean()
             if d.smoothing_lambda > 0:
                 leak = periodic_smoothing_spline(leak, 1.0, d.smoothing_lambda).values
-            fc = self._fit_on(d.trace_all - leak, base, fit_all.x)
+            with self._fired_trace(d.trace_all - leak):
+                fc = self.fit(base, "all", x0=fit_all.x)
             tl = self.model.omega(base.build(fc.x))[1]
             out.append(Finding("load_ripple", lr["score"], lr["text"],
                                "load-torque ripple of identified frequency and amplitude (cycle-resolved), "
@@ -614,12 +629,55 @@ class Diagnoser:
                                    "ripple_leak_rms_rad_s": float(np.sqrt(np.mean(leak ** 2)))}))
         return out
 
-    def _fit_on(self, trace: np.ndarray, spec: Spec, x0):
-        """Fit ``spec`` on all data with the fired trace replaced by ``trace`` (a cleaned
-        average); the input is restored afterwards."""
+    def _model_imep_pa(self, p: dict) -> np.ndarray | None:
+        """Net IMEP per cylinder of the cycle model at a finding's parameters (None when it
+        has no m and duration)."""
+        from ..engine.geometry import Geometry, volume_array
+
+        cfg = self.d.cfg
+        cr = float(p.get("compression_ratio", cfg.engine.compression_ratio))
+        geom = Geometry.from_config(cfg, cr)
+        v = volume_array(np.radians(np.arange(720.0)), geom)
+        dv = np.roll(v, -1) - v
+        out = []
+        for k in range(1, cfg.engine.cylinders + 1):
+            m, dur = p.get(f"form_factor_{k}", p.get("form_factor")), p.get(f"duration_deg_{k}", p.get("duration_deg"))
+            if m is None or dur is None:
+                return None
+            pr = self.model.pressure(float(m), float(dur), float(p.get("cf_heat", 1.0)), cr)
+            out.append(float(np.sum(0.5 * (pr + np.roll(pr, -1)) * dv)) / geom.displacement_m3)
+        return np.asarray(out)
+
+    def _pressure_evidence(self, findings: list[Finding], params_before: dict) -> dict:
+        """The pressure channel's signature, where recorded: per-cylinder net IMEP of the
+        cycles that burned (model-free), misfiring cycles, the spread between cylinders; and
+        for every finding the model's IMEP before and after its extension against it (an
+        extension that moves the combustion parameters the right way moves the model IMEP
+        towards the measured one)."""
+        summ = pressure_channel_summary(self.d.pressure_imep_pa)
+        meas = np.array([c["imep_bar"] for c in summ["cylinders"].values()])
+        before = self._model_imep_pa(params_before)
+        cyl_txt = "/".join(f"{v:.2f}" for v in meas)
+        summ["imep_model_base_bar"] = None if before is None else float(before.mean() / 1e5)
+        for f in findings:
+            after = self._model_imep_pa(f.parameters_after)
+            txt = (f"; pressure channel: net IMEP {cyl_txt} bar (cylinders, burning cycles; spread "
+                   f"{summ['imep_spread_rel'] * 100:.1f} %), {summ['misfiring_cycles']} misfiring cycle(s)")
+            if before is not None and after is not None and meas.size == before.size:
+                err_b = float(np.sqrt(np.mean((before / 1e5 - meas) ** 2)))
+                err_a = float(np.sqrt(np.mean((after / 1e5 - meas) ** 2)))
+                txt += f"; model IMEP off by {err_b:.2f} bar rms before, {err_a:.2f} after this extension"
+                f.parameters_after["pressure_imep_error_before_bar"] = err_b
+                f.parameters_after["pressure_imep_error_after_bar"] = err_a
+            f.evidence += txt
+        return summ
+
+    @contextmanager
+    def _fired_trace(self, trace: np.ndarray):
+        """Within the block the whole fired trace is ``trace`` (a cleaned average)."""
         saved, self.d.trace_all = self.d.trace_all, trace
         try:
-            return self.fit(spec, "all", x0=x0)
+            yield
         finally:
             self.d.trace_all = saved
 
@@ -655,8 +713,10 @@ class Diagnoser:
             p = f.parameters_after
             if f.cause == "cylinder_imbalance" and f.omega_after is not None and base_om is not None:
                 # a real difference between cylinders breaks the 180 deg symmetry of an I4 and
-                # shows in the half orders; a 1+4 vs 2+3 split (what a left-over wheel error at
-                # integer orders looks like) does not: require half orders in the gain
+                # shows in the half orders; a 1+4 vs 2+3 split shows only at integer orders,
+                # where wheel errors are too: require half orders in the gain, unless the wheel
+                # was learned and the first order left after its correction is larger than a
+                # good wheel's whole run-out (then it is not a left-over of the wheel)
                 sb = np.fft.rfft(y - base_om)
                 sa = np.fft.rfft(y - f.omega_after)
                 tot = float(np.sum(np.abs(sb[1:]) ** 2 - np.abs(sa[1:]) ** 2))
@@ -664,7 +724,14 @@ class Diagnoser:
                 share = half / tot if tot > 0 else 0.0
                 f.evidence += f"; half-order share of the gain {share * 100:.0f} %"
                 if share < HALF_ORDER_SHARE_MIN:
-                    f.score = min(f.score, 0.0)
+                    ro = next((g for g in findings if g.cause == "runout" and "runout_a" in g.parameters_after), None)
+                    first = math.hypot(ro.parameters_after["runout_a"], ro.parameters_after["runout_b"]) \
+                        if ro is not None else 0.0
+                    if self.d.wheel_learned and first > RUNOUT_MIN_REL:
+                        f.evidence += (f" (below {HALF_ORDER_SHARE_MIN * 100:.0f} %, but the first order left after the "
+                                       f"learned wheel correction, {first:.3g}, exceeds a good wheel's run-out)")
+                    else:
+                        f.score = min(f.score, 0.0)
             if f.cause == "torsional_flexibility":
                 fn = p.get("torsion_natural_frequency_hz", 0.0)
                 if fn > 0.9 * 3000.0:  # stiff limit: the rigid model again
@@ -728,6 +795,12 @@ def diagnosis_input(cfg: EngineConfig, fired_segment, cranking_segment=None, mot
                           load_torque_nm=fired_segment.op.load_torque_nm, cycles=cycles, cycle_t_s=t,
                           cycle_block=cb, wheel_learned=wheel_learned,
                           wheel_reference_cr=wheel_reference_cr if wheel_learned else None)
+    if getattr(fired_segment, "pressure", None):
+        # the cycles of the blocks' time span (the speed data's), not the transition into it
+        t0, t1 = int(blocks[0].t_start_ns), int(blocks[-1].t_end_ns)
+        cyc = [c for c in fired_segment.pressure if t0 < int(c.log_time_ns) <= t1 + (t1 - t0) // max(len(t), 1)]
+        imep = pressure_imep(cfg, cyc)
+        data.pressure_imep_pa = imep or None
     if motored_segment is not None and len(motored_segment.blocks) >= 2:
         ma, mb, mall, mlam = _halves(motored_segment.blocks)
         data.motored_a, data.motored_b, data.motored_all, data.motored_lambda = ma, mb, mall, mlam

@@ -58,7 +58,9 @@ def draw_effect(cause: str, rng: random.Random) -> dict:
 
 
 def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: float, motored: bool = True,
-                   usual: dict | None = None) -> dict:
+                   usual: dict | None = None, pressure: bool = False) -> dict:
+    """Write a bench recording with ``cause`` hidden; ``pressure``: with the in-cylinder
+    pressure channel (the evaluation runs without it)."""
     from monitor.bench.effects import Effects
     from monitor.bench.output import write_recording
     from monitor.bench.runner import run_session
@@ -74,7 +76,8 @@ def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: fl
         phases.append(Phase("motored", 1500.0, 75))
     phases.append(Phase("fired", speed_rpm, int(round(4.0 * speed_rpm / 120.0)), intake_pressure_pa=load * 1e5))
     cfg = load_engine()
-    events = run_session(cfg, SessionSpec(phases=tuple(phases)), Effects.from_any(effects), seed=seed)
+    events = run_session(cfg, SessionSpec(phases=tuple(phases), pressure=pressure), Effects.from_any(effects),
+                         seed=seed)
     write_recording(path, events)
     return {"cause": cause, "hidden": hidden, "speed_rpm": speed_rpm, "load": load, "seed": seed, "motored": motored}
 

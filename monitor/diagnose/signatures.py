@@ -221,3 +221,45 @@ def load_ripple_line(cycles: np.ndarray, t_start_s: np.ndarray, speed_rpm: float
             "rms_after": float(np.sqrt((r_o + r_e) / n_pts)),
             "text": f"line at {f_best:.2f} Hz ({f_best / f_cycle:.3f} x cycle frequency) in the cycle-to-cycle "
                     f"residual, {amp:.3e} rad/s; held-out variance explained {gain / max(b_o + b_e, 1e-30) * 100:.1f} %"}
+
+
+#: a cycle whose net IMEP is below this share of its cylinder's median has not burned
+PRESSURE_MISFIRE_SHARE = 0.3
+
+
+def pressure_imep(cfg: EngineConfig, cycles) -> dict[int, np.ndarray]:
+    """Net IMEP of every cycle in the pressure channel, per cylinder (1-based): the closed
+    integral of p dV over the cycle's 720 deg divided by the displacement. A sensor offset
+    drops out (the integral of dV over a cycle is zero), so does the clearance volume;
+    ``cycles``: ``PressureCycle`` records (1-deg windows of 720 deg)."""
+    from ..engine.geometry import Geometry, volume_array
+
+    geom = Geometry.from_config(cfg)
+    out: dict[int, list[float]] = {}
+    for c in cycles:
+        p = np.asarray(c.pressure_pa, dtype=float)
+        n = int(round(720.0 / float(c.step_deg)))
+        if p.size < n or not np.all(np.isfinite(p[:n])):
+            continue
+        p = p[:n]
+        v = volume_array(np.radians(float(c.angle_start_deg) + float(c.step_deg) * np.arange(n)), geom)
+        w = float(np.sum(0.5 * (p + np.roll(p, -1)) * (np.roll(v, -1) - v)))
+        out.setdefault(int(c.cylinder), []).append(w / geom.displacement_m3)
+    return {k: np.asarray(v) for k, v in sorted(out.items())}
+
+
+def pressure_channel_summary(imep_pa: dict[int, np.ndarray]) -> dict:
+    """Per cylinder: mean net IMEP of the cycles that burned, their COV, the misfiring cycles
+    (net IMEP below ``PRESSURE_MISFIRE_SHARE`` of the cylinder's median), and the spread of
+    the cylinders' means."""
+    cyl = {}
+    for k, v in imep_pa.items():
+        med = float(np.median(v))
+        fired = v[v >= PRESSURE_MISFIRE_SHARE * med] if med > 0 else v
+        cyl[k] = {"imep_bar": float(np.mean(fired)) / 1e5, "cov": float(np.std(fired) / abs(np.mean(fired)))
+                  if fired.size > 1 and np.mean(fired) != 0 else float("nan"),
+                  "cycles": int(v.size), "misfiring_cycles": int(v.size - fired.size)}
+    means = np.array([c["imep_bar"] for c in cyl.values()])
+    spread = float((means.max() - means.min()) / means.mean()) if means.size > 1 and means.mean() > 0 else 0.0
+    return {"cylinders": cyl, "imep_bar": float(means.mean()) if means.size else float("nan"),
+            "imep_spread_rel": spread, "misfiring_cycles": int(sum(c["misfiring_cycles"] for c in cyl.values()))}
