@@ -94,6 +94,98 @@ def block_average(blocks, select: slice = slice(None),
     return om, lam, int(w.sum())
 
 
+#: fewest cycles in a block for the misfire test (a robust scale from fewer is meaningless)
+MISFIRE_MIN_CYCLES = 6
+#: a block whose speed level moves by more than this fraction of its mean speed from its
+#: first to its last cycle is detrended (clean steady blocks of the bench: < 4e-4; a
+#: dynamometer's recovery after a misfire: 2e-3..1.5e-2)
+DRIFT_REL = 1e-3
+
+
+def identification_block(cfg: EngineConfig, block: AveragedCycle, smoothing: float | str = "risk"
+                         ) -> tuple[AveragedCycle, dict | None]:
+    """The fired block as identification should see it: misfiring cycles left out, the
+    speed drift of the cycles removed.
+
+    The models describe a periodic cycle in which every cylinder burns. A block mean that
+    contains a misfire is no such cycle, and its cycle-to-cycle scatter makes the smoothing
+    rule flatten the trace (the fit then has nothing left to fit and keeps its start
+    values). A block in which the speed still ramps (a speed-controlled dynamometer
+    recovering from a misfire over a few cycles) has a mean whose end does not meet its
+    start, a jump of about the ramp over the number of cycles, which the fit absorbs into
+    the combustion parameters.
+
+    Misfires: ``diagnose.signatures.cycle_misfire_events`` on the block's cycles with the
+    robust scale pooled over the cylinders (a MAD of one block's 10 values per cylinder is
+    itself uncertain). Drift: each kept cycle's start level to the next cycle's
+    (``diagnose.signatures.drift_free_mean``; the block's last cycle has no successor and is
+    left out), removed as a linear ramp when misfires were found or the level moved by more than
+    ``DRIFT_REL`` of the mean speed over the block, and each cycle's mean level brought to
+    the block's (the scatter, ``omega_std_rad_s`` and ``noise_rad_s``, is then the engine's,
+    not the speed controller's). The kept cycles are averaged and smoothed with
+    ``smoothing`` against their own scatter.
+
+    Returns (block, None) when neither applies (or the block has fewer than
+    ``MISFIRE_MIN_CYCLES`` cycles); otherwise (a new block: ``cycles_used`` the kept count,
+    flags ``misfire_excluded`` and/or ``drift_removed``, the cycle-resolved traces those
+    kept and detrended; {"count", "cylinders", "cycles_kept", "drift_rad_s", "text"}).
+    """
+    from .diagnose.signatures import cycle_misfire_events, drift_free_mean
+    from .signal.smoothing import periodic_smoothing_spline
+
+    c = np.asarray(block.cycle_omega_rad_s, dtype=float)
+    if c.ndim != 2 or c.shape[0] < MISFIRE_MIN_CYCLES:
+        return block, None
+    ev = cycle_misfire_events(c, cfg, pooled=True)
+    keep = ~np.asarray(ev["cycle_has_misfire"], dtype=bool)
+    level = c[:, :30].mean(axis=1)
+    moved = float(level[-1] - level[0])
+    drifting = abs(moved) > DRIFT_REL * float(np.mean(c))
+    if (not ev["count"] and not drifting) or keep.sum() < 2:
+        return block, None
+    t_s = np.asarray(block.cycle_t_start_ns, dtype=float) * 1e-9
+    try:
+        dfm = drift_free_mean(c, t_s, keep)
+    except ValueError:
+        return block, None
+    # a cycle without a consecutive successor (the block's last) has no measured drift and
+    # is left out: in a recovery the drift changes from cycle to cycle, a neighbour's is no
+    # estimate of it
+    keep = dfm["used"]
+    if keep.sum() < 2:
+        return block, None
+    ramp = (np.arange(c.shape[1]) + 0.5) / c.shape[1] - 0.5
+    kept = c[keep] - dfm["drift_rad_s"][keep, None] * ramp[None, :]
+    # and each kept cycle's level brought to the block's (the mean is unchanged; the
+    # controller's slow motion is no cycle-to-cycle scatter of the engine's cycle)
+    kept = kept - (kept.mean(axis=1) - kept.mean())[:, None]
+    n = kept.shape[0]
+    raw = kept.mean(axis=0)
+    std = kept.std(axis=0, ddof=1)
+    sm = periodic_smoothing_spline(raw, 1.0, smoothing, cycles=kept)
+    rpm = np.asarray(block.cycle_speed_rpm, dtype=float)[keep]
+    flags = tuple(block.flags) + (("misfire_excluded",) if ev["count"] else ()) + ("drift_removed",)
+    new = replace(block, cycles_used=int(n), omega_rad_s=sm.values, omega_raw_rad_s=raw, omega_std_rad_s=std,
+                  cycle_omega_rad_s=kept, mean_speed_rpm=float(len(rpm) / np.sum(1.0 / rpm)), flags=flags,
+                  cycle_t_start_ns=np.asarray(block.cycle_t_start_ns)[keep], cycle_speed_rpm=rpm,
+                  noise_rad_s=float(np.sqrt(np.mean(std**2) / n)), smoothing_lambda=sm.lam,
+                  smoothing_rule=sm.rule, _spline=[])
+    text = (f"{ev['count']} misfire(s) in {c.shape[0]} cycles (cylinders {ev['cylinders']}), identified on the "
+            f"{n} burning cycles" if ev["count"] else
+            f"speed drift {moved:+.2f} rad/s over the block's {c.shape[0]} cycles removed")
+    info = {"count": int(ev["count"]), "cylinders": ev["cylinders"], "cycles_kept": int(n),
+            "drift_rad_s": moved, "text": text}
+    return new, info
+
+
+def _sum_counts(dicts: list[dict]) -> dict[int, int]:
+    out: dict[int, int] = {}
+    for d in dicts:
+        for k, v in d.items():
+            out[int(k)] = out.get(int(k), 0) + int(v)
+    return dict(sorted(out.items()))
+
+
 def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
     order = np.argsort(values)
     v, c = values[order], np.cumsum(weights[order])
@@ -305,14 +397,21 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
                  "cycles": int(sum(b.cycles_used for b in s.blocks)),
                  "flags": sorted({f for b in s.blocks for f in b.flags})}
         if source in ("speed", "both"):
-            om, lam, n = s.mean_omega()
+            cleaned = [identification_block(cfg, b) for b in s.blocks]
+            mis = [info for _, info in cleaned if info is not None and info["count"]]
+            if mis:
+                entry["misfires"] = {"cycles_excluded": int(sum(i["count"] for i in mis)),
+                                     "blocks": len(mis),
+                                     "cylinders": _sum_counts([i["cylinders"] for i in mis])}
+            om, lam, n = block_average([b for b, _ in cleaned])
+            entry["cycles_identified"] = n
             op = inputs_from_op(s.op)
             fit = fit_speed(cfg_id, om, op, measurement=MeasurementOperator(cfg_id, lam))
             entry["speed"] = {"cylinders": fit.cylinders, "residual_rms_rad_s": fit.residual_rms_rad_s,
                               "iterations": fit.fit.iterations, "model_evaluations": fit.fit.model_evaluations,
                               "wall_time_s": fit.fit.wall_time_s, "active_bounds": fit.fit.active_bounds,
                               "mean_speed_rpm": cycle_mean_speed_rpm(om),
-                              "noise_rad_s": float(np.mean([b.noise_rad_s for b in s.blocks]))}
+                              "noise_rad_s": float(np.mean([b.noise_rad_s for b, _ in cleaned]))}
             entry["_omega_meas"] = om
             entry["_omega_sim"] = fit.omega_sim_rad_s
         if source in ("pressure", "both"):

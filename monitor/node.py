@@ -743,14 +743,29 @@ class Node:
         if self._wheel_wanted == self.op_id and self._steady(blk):
             self._wheel_wanted = None
             self._start_wheel_reference(self.op_id, self.op, float(blk.mean_speed_rpm))
+        fit_blk = blk
+        if mode == "fired":
+            # identification sees the burning cycles only (the diagnosis gets the block as it came)
+            from .analysis import identification_block
+
+            fit_blk, mis = identification_block(self.cfg, blk, self.chain.options.smoothing)
+            if mis is not None and mis["count"]:
+                with self._lock:
+                    self.counts["misfire_cycles"] += mis["count"]
+                    self.counts["misfire_blocks"] += 1
+                self.event("misfire", f"block {int(blk.block_index)}: {mis['text']}", self.clock.to_bench(blk.t_end_ns))
+            elif mis is not None:
+                with self._lock:
+                    self.counts["drift_removed_blocks"] += 1
         item = WorkItem(block_indices=[int(blk.block_index)], op_id=self.op_id, op=self.op, mode=mode,
-                        cfg=self.cfg, cycles_used=int(blk.cycles_used),
-                        omega_rad_s=np.array(blk.omega_rad_s, dtype=float),
-                        omega_raw_rad_s=np.array(blk.omega_raw_rad_s, dtype=float),
-                        omega_std_rad_s=np.array(blk.omega_std_rad_s, dtype=float), noise_rad_s=float(blk.noise_rad_s),
-                        smoothing_lambda=float(blk.smoothing_lambda), mean_speed_rpm=float(blk.mean_speed_rpm),
+                        cfg=self.cfg, cycles_used=int(fit_blk.cycles_used),
+                        omega_rad_s=np.array(fit_blk.omega_rad_s, dtype=float),
+                        omega_raw_rad_s=np.array(fit_blk.omega_raw_rad_s, dtype=float),
+                        omega_std_rad_s=np.array(fit_blk.omega_std_rad_s, dtype=float),
+                        noise_rad_s=float(fit_blk.noise_rad_s), smoothing_lambda=float(fit_blk.smoothing_lambda),
+                        mean_speed_rpm=float(fit_blk.mean_speed_rpm),
                         t_start_ns=self.clock.to_bench(blk.t_start_ns), t_end_ns=self.clock.to_bench(blk.t_end_ns),
-                        flags=tuple(blk.flags), skipped_cycles=int(blk.skipped_cycles), t_ready=now)
+                        flags=tuple(fit_blk.flags), skipped_cycles=int(blk.skipped_cycles), t_ready=now)
         if self.hooks.on_block is not None:
             self.hooks.on_block(blk, item)
         if item.mode == "fired" and "wheel_uncorrected" in item.flags and self._uncorrected_warned != self.op_id:

@@ -34,6 +34,8 @@ def summary_json(res) -> dict:
         out["iterations"] = sp.get("iterations")
         if "pressure" in f0:
             out["pressure"] = f0["pressure"]
+        if "misfires" in f0:
+            out["misfires"] = f0["misfires"]
     return out
 
 
@@ -61,6 +63,10 @@ def run(args: argparse.Namespace) -> int:
     for f in res.fired:
         op = f["operating_point"]
         print(f"\nfired at {op.get('speed_rpm', float('nan')):.0f} rpm, intake {op.get('intake_pressure_pa', float('nan')):.0f} Pa")
+        if "misfires" in f:
+            mf = f["misfires"]
+            print(f"  misfires: {mf['cycles_excluded']} cycles in {mf['blocks']} blocks (per cylinder "
+                  f"{mf['cylinders']}) left out; identified on the {f['cycles_identified']} burning cycles")
         if "speed" in f:
             sp = f["speed"]
             print(f"  speed fit: residual {sp['residual_rms_rad_s']:.2e} rad/s rms (noise {sp['noise_rad_s']:.1e}), "

@@ -58,13 +58,18 @@ def signature_text(spectrum: dict[str, float], windows: list[float]) -> str:
             + ", ".join(f"{i + 1}:{w:.2e}" for i, w in enumerate(windows)))
 
 
-def cycle_misfire_events(cycles: np.ndarray, cfg: EngineConfig, z_threshold: float = 8.0) -> dict:
+def cycle_misfire_events(cycles: np.ndarray, cfg: EngineConfig, z_threshold: float = 8.0,
+                         pooled: bool = False) -> dict:
     """Misfires: cycles whose speed gain over one cylinder's expansion stroke collapses.
 
     Metric per cycle c and cylinder k: mean omega over 60..150 deg after TDC_k minus mean
     omega over -60..0 deg; a robust z-score against the median and MAD of that cylinder
     over all cycles; z below -``z_threshold`` is a misfire. Combustion variation (COV of
     IMEP of a few per cent) stays within a few MAD, a missing combustion is tens of MAD.
+    The metric itself need not be positive: at high speed the reciprocating masses'
+    inertia torque outweighs the gas torque over these windows; a misfire lowers it.
+    ``pooled``: one MAD over all cylinders (deviations from each cylinder's median), for
+    few cycles (one block of 10), where a MAD of 10 values is itself uncertain.
     """
     c = np.asarray(cycles, dtype=float)
     n_cyc, n_cyl = c.shape[0], cfg.engine.cylinders
@@ -72,6 +77,8 @@ def cycle_misfire_events(cycles: np.ndarray, cfg: EngineConfig, z_threshold: flo
     # fires at the boundary) take the neighbouring cycle's samples
     series = c.ravel()
     z = np.zeros((n_cyc, n_cyl))
+    dev = np.full((n_cyc, n_cyl), np.nan)
+    mads = np.full(n_cyl, np.nan)
     for k, tdc in enumerate(cfg.engine.firing_tdc_deg):
         i0 = np.arange(n_cyc) * 720 + int(round(tdc))
         ok = (i0 - 60 >= 0) & (i0 + 151 <= series.size)
@@ -82,9 +89,15 @@ def cycle_misfire_events(cycles: np.ndarray, cfg: EngineConfig, z_threshold: flo
         if m_ok.size < 4:
             continue
         med = np.median(m_ok)
-        mad = 1.4826 * np.median(np.abs(m_ok - med))
-        mad = max(mad, 1e-6 * abs(np.mean(c)))
-        z[:, k] = np.where(np.isfinite(metric), (metric - med) / mad, 0.0)
+        dev[:, k] = metric - med
+        mads[k] = 1.4826 * np.median(np.abs(m_ok - med))
+    floor = 1e-6 * abs(np.mean(c))
+    if pooled and np.isfinite(dev).sum() >= 4:
+        d = dev[np.isfinite(dev)]
+        mads = np.where(np.isfinite(mads), 1.4826 * np.median(np.abs(d)), np.nan)
+    for k in range(n_cyl):
+        if np.isfinite(mads[k]):
+            z[:, k] = np.where(np.isfinite(dev[:, k]), dev[:, k] / max(mads[k], floor), 0.0)
     hits = z < -z_threshold
     count = int(hits.sum())
     cyls = {int(k + 1): int(hits[:, k].sum()) for k in range(n_cyl) if hits[:, k].any()}

@@ -32,6 +32,7 @@ BLOCK_STATUSES = ("ok", "failed", "skipped", "merged")
 #: Event kinds with a defined meaning; other non-empty kinds are accepted and logged as info.
 EVENT_LEVELS = {
     "warning": "WARN",
+    "misfire": "WARN",
     "worker_failure": "ERROR",
     "diagnosis_failure": "ERROR",
     "error": "ERROR",
