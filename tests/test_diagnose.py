@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from monitor.diagnose.evaluate import fired_truth, gain_of, make_recording
-from monitor.diagnose.model import apply_torsion, split_inertia, torsion_transfer
+from monitor.diagnose.model import apply_torsion, crank_torsion_transfer, split_inertia, torsion_transfer
 from monitor.diagnose.run import diagnose_recording
 from monitor.diagnose.signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum,
                                          pressure_channel_summary, pressure_imep)
@@ -154,6 +154,38 @@ def test_hidden_effect_every_cause(tmp_path, cause, op):
         # closer to the bench truth than before the extension; "unchanged" (within 0.1 %)
         # passes only when the base fit was already within 1 % of the truth
         assert g["params_closer"] is True or (g["params_closer"] == "same" and g["param_err_before"] < 0.01), g
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("op", [(3000.0, 1.0), (2500.0, 0.8)], ids=["3000rpm_wot", "2500rpm_part"])
+def test_hidden_crankshaft_torsion(tmp_path, op):
+    """Torsion at the other place: the crankshaft between the engine masses and the flywheel
+    that carries the sensor (a mode at 360-620 Hz, amplifying the engine's high orders). The
+    shaft model alone does not represent it (the verdict was none, m off by 17-110 %)."""
+    rng = random.Random(f"crank{op}")
+    hidden = {"crank_stiffness": rng.uniform(1e5, 3e5)}
+    path = tmp_path / "crank.mcap"
+    truth = make_recording(path, "torsional_flexibility", rng.randrange(1 << 30), *op, hidden=hidden)
+    res = diagnose_recording(path)
+    assert res["verdict"] == "torsional_flexibility", (truth, [(f["cause"], round(f["score"], 2))
+                                                               for f in res["findings"][:4]])
+    f = res["findings"][0]
+    assert "crankshaft" in f["extension"]
+    assert f["residual_rms_after_rad_s"] < f["residual_rms_before_rad_s"]
+    g = gain_of(f, fired_truth(path))
+    assert g["params_closer"] is True, g
+
+
+def test_crank_torsion_transfer_limits():
+    f = np.array([0.0, 1.0, 400.0, 4000.0])
+    h = crank_torsion_transfer(f, 400.0, 0.02)
+    assert abs(h[0] - 1) < 1e-12 and abs(h[1] - 1) < 1e-4
+    assert abs(abs(h[2]) - math.sqrt(1 + 4 * 0.02**2) / (2 * 0.02)) < 1e-9  # resonance: ~1 / (2 zeta)
+    assert abs(h[3]) < 0.02  # the flywheel filters far above the mode
+    om = 300 + np.sin(np.radians(2 * np.arange(720.0)))
+    assert np.max(np.abs(apply_torsion(om, 3000, 1.0, 1.0, 1e6, 0.05, at="crank") - om)) < 1e-6
+    with pytest.raises(ValueError, match="torsion_at"):
+        apply_torsion(om, 3000, 1.0, 1.0, 400.0, 0.05, at="gearbox")
 
 
 def test_pressure_imep_is_the_models_net_imep_and_ignores_an_offset(engine):

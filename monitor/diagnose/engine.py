@@ -148,8 +148,10 @@ class DiagnosisInput:
 
     @property
     def sigma(self) -> float:
-        """Per-point noise of a half trace: the two halves differ by noise only."""
+        """Per-point noise of a half trace: the two halves differ by noise only, apart from
+        their mean speed (the dynamometer controller's level, which the fits do not compare)."""
         d = self.trace_a - self.trace_b
+        d = d - d.mean()
         return float(max(np.sqrt(np.mean(d**2) / 2.0), 1e-6))
 
 
@@ -252,7 +254,12 @@ class Diagnoser:
         orders = self.orders if orders is None else orders
         W = self._basis(orders)
         sf = self.sigma / self.trace_w
-        blocks_a, blocks_b = [(mf / sf)[:, None] * W], [(yf - mf) / sf]
+        # shapes are compared, not levels: each half's mean speed is the dynamometer
+        # controller's (the halves differ by up to 0.04 rad/s at 2500 rpm, 10x the noise);
+        # the mean torque enters through the measured load torque below
+        af = (mf / sf)[:, None] * W
+        rf = (yf - mf) / sf
+        blocks_a, blocks_b = [af - af.mean(axis=0)], [rf - rf.mean()]
         tail = []
         if self.sigma_t is not None and spec.fit_torque:
             tail.append((d.load_torque_nm - tf) / self.sigma_t)
@@ -283,13 +290,14 @@ class Diagnoser:
 
         cr = P.compression_ratio or self.d.cfg.engine.compression_ratio
         key = (round(cr, 12), round(P.cf_heat, 12), tuple(sorted((k, round(v, 12)) for k, v in P.friction.items())),
-               None if P.torsion is None else tuple(round(v, 12) for v in P.torsion))
+               None if P.torsion is None else tuple(round(v, 12) for v in P.torsion) + (P.torsion_at,))
         r = self._rip_cache.get(key)
         if r is None:
             c = self.wheel_ref.crank(replace(P, compression_ratio=cr, per_cylinder=None, misfire=None))
             om = np.asarray(c.omega_rad_s, dtype=float)
             if P.torsion is not None:
-                om = apply_torsion(om, self.wheel_ref.op.speed_rpm, self.wheel_ref.j1, self.wheel_ref.j2, *P.torsion)
+                om = apply_torsion(om, self.wheel_ref.op.speed_rpm, self.wheel_ref.j1, self.wheel_ref.j2, *P.torsion,
+                                   at=P.torsion_at)
             rel = om / om.mean() - 1.0
             r = (np.tile(0.5 * (rel[:360] + rel[360:]), 2), float(c.load_torque_nm))
             if len(self._rip_cache) > 256:
@@ -368,6 +376,13 @@ class Diagnoser:
                  [m, d, math.log10(150.0), 0.05], [bm[0], bm[1], math.log10(15.0), 0.005], [bd[0], bd[1], math.log10(3000.0), 0.7],
                  lambda x: Params(x[0], x[1], torsion=(10 ** x[2], x[3])),
                  "two-mass torsional crank train (engine+flywheel | shaft k, c | dyno), natural frequency and damping identified"),
+            Spec("torsional_flexibility_crank", "torsional_flexibility",
+                 ["form_factor", "duration_deg", "log10_fn_hz", "zeta"],
+                 [m, d, math.log10(400.0), 0.05], [bm[0], bm[1], math.log10(40.0), 0.005],
+                 [bd[0], bd[1], math.log10(3000.0), 0.7],
+                 lambda x: Params(x[0], x[1], torsion=(10 ** x[2], x[3]), torsion_at="crank"),
+                 "flexible crankshaft (engine masses | crank k, c | flywheel with the sensor), natural frequency "
+                 "and damping identified"),
             Spec("cylinder_imbalance", "cylinder_imbalance",
                  [f"{p}_{k + 1}" for k in range(n) for p in ("form_factor", "duration_deg")],
                  [v for _ in range(n) for v in (m, d)], [v for _ in range(n) for v in bm],
@@ -422,16 +437,22 @@ class Diagnoser:
         findings: list[Finding] = []
         for spec in self.specs(fit_all.x):
             ts = time.perf_counter()
-            if spec.name == "torsional_flexibility":
-                spec.x0 = self._torsion_start(fit_all.x)
+            if spec.name.startswith("torsional_flexibility"):
+                spec.x0 = self._torsion_start(fit_all.x, "crank" if spec.name.endswith("_crank") else "shaft")
             chi2_ho, fits = self.held_out(spec)
             score = (base_chi2_ho - chi2_ho) / (2 * self.df)
             fa = self.fit(spec, "all", x0=fits["a"].x)
             om = self.trace_after(spec, fa.x)
             tl = self.model.omega(spec.build(fa.x))[1]
             rms_after = float(np.sqrt(np.mean((d.trace_all - om) ** 2)))
-            findings.append(Finding(spec.cause, score, evidence, spec.describe, rms_before, rms_after, params_before,
-                                    self._params(spec, fa.x, tl), omega_after=om))
+            f = Finding(spec.cause, score, evidence, spec.describe, rms_before, rms_after, params_before,
+                        self._params(spec, fa.x, tl), omega_after=om)
+            # one finding per cause: of the two places a torsion can sit, the one that explains more
+            same = next((g for g in findings if g.cause == f.cause), None)
+            if same is None:
+                findings.append(f)
+            elif f.score > same.score:
+                findings[findings.index(same)] = f
             self.timings[spec.name] = time.perf_counter() - ts
         if self.wheel_mode == "joint":
             findings += self._wheel_findings(base, fit_all, base_chi2_ho, coef_all, om_base, rms_before,
@@ -508,9 +529,10 @@ class Diagnoser:
             out.append(f)
         return out
 
-    def _torsion_start(self, base_x: np.ndarray) -> list[float]:
+    def _torsion_start(self, base_x: np.ndarray, at: str = "shaft") -> list[float]:
         """Grid over natural frequency and damping with the base combustion (the response has
-        sharp resonances, so a local solver needs a start in the right basin)."""
+        sharp resonances, so a local solver needs a start in the right basin); ``at``: where
+        the flexible link is (``model.apply_torsion``)."""
         from .model import apply_torsion
 
         cr = self.model.crank(Params(base_x[0], base_x[1]))
@@ -518,9 +540,11 @@ class Diagnoser:
         best = (np.inf, None)
         y = self.d.trace_all
         W = self._basis(self.orders)
-        for fn in np.geomspace(20.0, 2500.0, 40):
+        lo = 20.0 if at == "shaft" else 50.0
+        for fn in np.geomspace(lo, 2500.0, 40):
             for zeta in (0.01, 0.03, 0.1, 0.3):
-                om = self.model.meas(apply_torsion(rigid, self.d.op.speed_rpm, self.model.j1, self.model.j2, fn, zeta))
+                om = self.model.meas(apply_torsion(rigid, self.d.op.speed_rpm, self.model.j1, self.model.j2, fn, zeta,
+                                                   at=at))
                 A = om[:, None] * W
                 coef = np.linalg.lstsq(A, y - om, rcond=None)[0] if W.shape[1] else np.zeros(0)
                 c = float(np.sum((y - om - A @ coef) ** 2))

@@ -37,7 +37,11 @@ def draw_effect(cause: str, rng: random.Random) -> dict:
     if cause == "none":
         return {}
     if cause == "torsional_flexibility":
-        return {"shaft_stiffness": rng.uniform(3e4, 8e4)}
+        # at either place: the connecting shaft to the dyno (a mode at 105-170 Hz) or the
+        # crankshaft between the engine masses and the flywheel (a mode at 360-620 Hz)
+        if rng.random() < 0.5:
+            return {"shaft_stiffness": rng.uniform(3e4, 8e4)}
+        return {"crank_stiffness": rng.uniform(1e5, 3e5)}
     if cause == "friction":
         return {"friction": rng.choice([rng.uniform(1.3, 1.5), rng.uniform(0.6, 0.75)])}
     if cause == "compression_ratio":
@@ -58,9 +62,10 @@ def draw_effect(cause: str, rng: random.Random) -> dict:
 
 
 def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: float, motored: bool = True,
-                   usual: dict | None = None, pressure: bool = False) -> dict:
+                   usual: dict | None = None, pressure: bool = False, hidden: dict | None = None) -> dict:
     """Write a bench recording with ``cause`` hidden; ``pressure``: with the in-cylinder
-    pressure channel (the evaluation runs without it)."""
+    pressure channel (the evaluation runs without it); ``hidden``: this effect instead of
+    the seeded draw."""
     from monitor.bench.effects import Effects
     from monitor.bench.output import write_recording
     from monitor.bench.runner import run_session
@@ -69,7 +74,7 @@ def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: fl
 
     rng = random.Random(seed)
     effects = dict(USUAL if usual is None else usual)
-    hidden = draw_effect(cause, rng)
+    hidden = draw_effect(cause, rng) if hidden is None else dict(hidden)
     effects.update(hidden)
     phases = [Phase("cranking", 250.0, 24)]
     if motored:

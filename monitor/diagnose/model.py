@@ -10,8 +10,11 @@ parameters on top of it:
 * ``compression_ratio``  engine compression ratio
 * ``per_cylinder``       Wiebe m and duration per cylinder (imbalance)
 * ``friction_level``     scale of all friction groups; ``friction_ring`` ring group shape
-* ``torsion``            flexible shaft between engine + flywheel (sensor side) and dyno:
-                          natural frequency and damping ratio (see ``torsion_transfer``)
+* ``torsion``            torsional flexibility, natural frequency and damping ratio, at one of
+                          two places (``torsion_at``): the connecting shaft between engine +
+                          flywheel (sensor side) and dyno (``"shaft"``, ``torsion_transfer``) or
+                          the crankshaft between the engine's masses and the flywheel that
+                          carries the sensor (``"crank"``, ``crank_torsion_transfer``)
 * ``runout``             first crank-order relative speed error (Kiencke): a, b
 * ``tooth``              360-deg periodic relative speed error in the odd orders >= 3 and the
                           orders >= 16 (tooth-pitch pattern; even low orders are left to the engine)
@@ -57,6 +60,25 @@ def torsion_transfer(freq_hz: np.ndarray, j1: float, j2: float, fn_hz: float, ze
     return h
 
 
+def crank_torsion_transfer(freq_hz: np.ndarray, fn_hz: float, zeta: float) -> np.ndarray:
+    """Speed of the flywheel (sensor) relative to the rigid response when the torque acts on
+    the engine masses and reaches the flywheel through a flexible crankshaft (k, c).
+
+    Two masses J_E - (k, c) - J_F, torque T on J_E, speed read on J_F:
+    Omega_F / Omega_rigid = (J_E + J_F)(k + c s) / ((J_E + J_F)(k + c s) + J_E J_F s^2)
+    = (wn^2 + 2 zeta wn s) / (s^2 + 2 zeta wn s + wn^2) with wn^2 = k (J_E + J_F) / (J_E J_F)
+    and c = 2 zeta wn J_E J_F / (J_E + J_F): the base-excited single-degree-of-freedom
+    response, so only the natural frequency and the damping ratio enter. H -> 1 at low
+    frequency, resonant near fn, and it falls off above (the flywheel filters the engine).
+    Linearised about the mean speed with the mean engine inertia (the angle-dependent part
+    of J_E stays in the rigid response it multiplies); the dynamometer, behind the
+    connecting shaft, is taken as decoupled at these frequencies or rigidly joined.
+    """
+    wn = 2 * math.pi * fn_hz
+    s = 2j * math.pi * np.asarray(freq_hz, dtype=float)
+    return (wn**2 + 2 * zeta * wn * s) / (s**2 + 2 * zeta * wn * s + wn**2)
+
+
 def split_inertia(cfg: EngineConfig) -> tuple[float, float]:
     """(J1, J2): engine side (crankshaft, flywheel, half the shaft, mean reciprocating)
     and dynamometer side (dyno, half the shaft)."""
@@ -79,6 +101,7 @@ class Params:
     per_cylinder: list[tuple[float, float]] | None = None
     friction: dict = field(default_factory=dict)
     torsion: tuple[float, float] | None = None  # (fn_hz, zeta)
+    torsion_at: str = "shaft"  # "shaft" (flywheel | dyno) or "crank" (engine masses | flywheel)
     runout: tuple[float, float] | None = None  # relative a cos(phi) + b sin(phi), phi crank angle
     tooth: np.ndarray | None = None  # coefficients of the tooth basis
     misfire: list[float] | None = None  # per-cylinder fraction of misfiring cycles
@@ -164,7 +187,7 @@ class DiagModel:
         self.last_crank = cr
         om = np.asarray(cr.omega_rad_s, dtype=float)
         if x.torsion is not None:
-            om = apply_torsion(om, self.op.speed_rpm, self.j1, self.j2, *x.torsion)
+            om = apply_torsion(om, self.op.speed_rpm, self.j1, self.j2, *x.torsion, at=x.torsion_at)
         om = self.meas.sample(om)
         if x.runout is not None or x.tooth is not None:
             rel = np.zeros(om.size)
@@ -177,12 +200,20 @@ class DiagModel:
         return self.meas.to_grid(om), float(cr.load_torque_nm)
 
 
-def apply_torsion(omega: np.ndarray, speed_rpm: float, j1: float, j2: float, fn_hz: float, zeta: float) -> np.ndarray:
-    """Rigid-model trace -> flywheel-side trace of the two-mass model, harmonic by harmonic."""
+def apply_torsion(omega: np.ndarray, speed_rpm: float, j1: float, j2: float, fn_hz: float, zeta: float,
+                  at: str = "shaft") -> np.ndarray:
+    """Rigid-model trace -> the sensor's trace with the flexible link ``at`` (``"shaft"``:
+    :func:`torsion_transfer`; ``"crank"``: :func:`crank_torsion_transfer`), harmonic by harmonic."""
     f_cycle = speed_rpm / 60.0 / 2.0  # one 720 deg cycle
     spec = np.fft.rfft(omega - omega.mean())
     freq = np.arange(spec.size) * f_cycle
-    spec = spec * torsion_transfer(freq, j1, j2, fn_hz, zeta)
+    if at == "shaft":
+        h = torsion_transfer(freq, j1, j2, fn_hz, zeta)
+    elif at == "crank":
+        h = crank_torsion_transfer(freq, fn_hz, zeta)
+    else:
+        raise ValueError(f"torsion_at must be 'shaft' or 'crank', got {at!r}")
+    spec = spec * h
     return omega.mean() + np.fft.irfft(spec, omega.size)
 
 
