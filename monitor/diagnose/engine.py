@@ -59,6 +59,8 @@ CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cyl
 # (0.5 once let cycle-to-cycle variation pass as imbalance, before imbalance had to gain in the
 # half orders.)
 ACCEPT_SCORE = 0.5
+CRANK_ZETA_MAX = 0.2  # most damping of a crankshaft torsional mode the crank-torsion candidate may take
+CRANK_FN_MAX_NYQUIST = 0.75  # a crank mode is named only below this fraction of the tooth-rate Nyquist frequency
 TOOTH_PITCH_MIN_DEG = 0.015
 CR_MIN_DEV_REL = 0.01  # cranking CR off the declared value by more than this is a finding
 HALF_ORDER_SHARE_MIN = 0.25  # cylinder imbalance must gain in the half orders
@@ -378,8 +380,12 @@ class Diagnoser:
                  "two-mass torsional crank train (engine+flywheel | shaft k, c | dyno), natural frequency and damping identified"),
             Spec("torsional_flexibility_crank", "torsional_flexibility",
                  ["form_factor", "duration_deg", "log10_fn_hz", "zeta"],
+                 # a crankshaft's own damping is a few per cent of critical (a viscous damper
+                 # brings it to 0.1-0.15): a mode damped more than 0.2 is no crankshaft but a
+                 # generic spectral tilt, which fits small model errors of every kind (clean
+                 # recordings scored up to 0.7 with zeta at 0.6-0.7 and fn above 1.2 kHz)
                  [m, d, math.log10(400.0), 0.05], [bm[0], bm[1], math.log10(40.0), 0.005],
-                 [bd[0], bd[1], math.log10(3000.0), 0.7],
+                 [bd[0], bd[1], math.log10(3000.0), CRANK_ZETA_MAX],
                  lambda x: Params(x[0], x[1], torsion=(10 ** x[2], x[3]), torsion_at="crank"),
                  "flexible crankshaft (engine masses | crank k, c | flywheel with the sensor), natural frequency "
                  "and damping identified"),
@@ -447,6 +453,16 @@ class Diagnoser:
             rms_after = float(np.sqrt(np.mean((d.trace_all - om) ** 2)))
             f = Finding(spec.cause, score, evidence, spec.describe, rms_before, rms_after, params_before,
                         self._params(spec, fa.x, tl), omega_after=om)
+            if spec.name == "torsional_flexibility_crank":
+                # the wheel samples the speed once per tooth: a mode near or above half the
+                # tooth rate shows only as the tail of its response, a gentle tilt of the
+                # high orders that any small model error can take (clean recordings: fits at
+                # 1.3-1.5 kHz at 3000 rpm, 60 teeth -> Nyquist 1.5 kHz)
+                fn = f.parameters_after.get("torsion_natural_frequency_hz", 0.0)
+                f_lim = CRANK_FN_MAX_NYQUIST * d.cfg.wheel.teeth / 2.0 * d.op.speed_rpm / 60.0
+                f.evidence = evidence + f"; crank mode {fn:.0f} Hz (resolvable below {f_lim:.0f} Hz)"
+                if fn > f_lim:
+                    f.score = min(f.score, 0.0)
             # one finding per cause: of the two places a torsion can sit, the one that explains more
             same = next((g for g in findings if g.cause == f.cause), None)
             if same is None:
@@ -542,7 +558,7 @@ class Diagnoser:
         W = self._basis(self.orders)
         lo = 20.0 if at == "shaft" else 50.0
         for fn in np.geomspace(lo, 2500.0, 40):
-            for zeta in (0.01, 0.03, 0.1, 0.3):
+            for zeta in ((0.01, 0.03, 0.1, 0.3) if at == "shaft" else (0.01, 0.03, 0.1, CRANK_ZETA_MAX)):
                 om = self.model.meas(apply_torsion(rigid, self.d.op.speed_rpm, self.model.j1, self.model.j2, fn, zeta,
                                                    at=at))
                 A = om[:, None] * W
