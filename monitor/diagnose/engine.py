@@ -555,8 +555,10 @@ class Diagnoser:
         best = (np.inf, None)
         y = self.d.trace_all
         W = self._basis(self.orders)
-        lo = 20.0 if at == "shaft" else 50.0
-        for fn in np.geomspace(lo, 2500.0, 40):
+        lo, hi = 20.0, 2500.0
+        if at == "crank":  # only the modes it may name (see the veto in run())
+            lo, hi = 50.0, min(hi, CRANK_FN_MAX_NYQUIST * self.d.cfg.wheel.teeth / 2.0 * self.d.op.speed_rpm / 60.0)
+        for fn in np.geomspace(lo, hi, 40):
             for zeta in ((0.01, 0.03, 0.1, 0.3) if at == "shaft" else (0.01, 0.03, 0.1, CRANK_ZETA_MAX)):
                 om = self.model.meas(apply_torsion(rigid, self.d.op.speed_rpm, self.model.j1, self.model.j2, fn, zeta,
                                                    at=at))
