@@ -28,21 +28,12 @@ CASES = (
 
 
 def run_case(name: str, hidden: dict, seed: int, workdir: Path, speed_rpm: float = 3000.0, load: float = 1.0) -> dict:
-    from monitor.bench.effects import Effects
-    from monitor.bench.output import write_recording
-    from monitor.bench.runner import run_session
-    from monitor.bench.session import Phase, SessionSpec
-    from monitor.diagnose.evaluate import USUAL, fired_truth, parameter_error
+    from monitor.diagnose.evaluate import fired_truth, make_recording, parameter_error
     from monitor.diagnose.run import diagnose_recording
-    from monitor.engine.config import load_engine
 
     t0 = time.perf_counter()
-    effects = dict(USUAL)
-    effects.update(hidden)
-    phases = (Phase("cranking", 250.0, 24), Phase("motored", 1500.0, 75),
-              Phase("fired", speed_rpm, int(round(4.0 * speed_rpm / 120.0)), intake_pressure_pa=load * 1e5))
     path = workdir / f"{name}.mcap"
-    write_recording(path, run_session(load_engine(), SessionSpec(phases=phases), Effects.from_any(effects), seed=seed))
+    make_recording(path, name, seed, speed_rpm, load, hidden=hidden)
     res = diagnose_recording(path)
     truth = fired_truth(path)
     f0 = res["findings"][0] if res["findings"] else None

@@ -154,8 +154,7 @@ def identification_block(cfg: EngineConfig, block: AveragedCycle, smoothing: flo
     keep = dfm["used"]
     if keep.sum() < 2:
         return block, None
-    ramp = (np.arange(c.shape[1]) + 0.5) / c.shape[1] - 0.5
-    kept = c[keep] - dfm["drift_rad_s"][keep, None] * ramp[None, :]
+    kept = dfm["cycles"]
     # and each kept cycle's level brought to the block's (the mean is unchanged; the
     # controller's slow motion is no cycle-to-cycle scatter of the engine's cycle)
     kept = kept - (kept.mean(axis=1) - kept.mean())[:, None]

@@ -458,7 +458,7 @@ class Diagnoser:
                 # high orders that any small model error can take (clean recordings: fits at
                 # 1.3-1.5 kHz at 3000 rpm, 60 teeth -> Nyquist 1.5 kHz)
                 fn = f.parameters_after.get("torsion_natural_frequency_hz", 0.0)
-                f_lim = CRANK_FN_MAX_NYQUIST * d.cfg.wheel.teeth / 2.0 * d.op.speed_rpm / 60.0
+                f_lim = self._crank_fn_limit_hz()
                 f.evidence = evidence + f"; crank mode {fn:.0f} Hz (resolvable below {f_lim:.0f} Hz)"
                 if fn > f_lim:
                     f.score = min(f.score, 0.0)
@@ -544,6 +544,11 @@ class Diagnoser:
             out.append(f)
         return out
 
+    def _crank_fn_limit_hz(self) -> float:
+        """Highest crank mode the tooth sampling resolves well enough to be named:
+        ``CRANK_FN_MAX_NYQUIST`` of half the tooth rate at the fired speed."""
+        return CRANK_FN_MAX_NYQUIST * self.d.cfg.wheel.teeth / 2.0 * self.d.op.speed_rpm / 60.0
+
     def _torsion_start(self, base_x: np.ndarray, at: str = "shaft") -> list[float]:
         """Grid over natural frequency and damping with the base combustion (the response has
         sharp resonances, so a local solver needs a start in the right basin); ``at``: where
@@ -557,7 +562,7 @@ class Diagnoser:
         W = self._basis(self.orders)
         lo, hi = 20.0, 2500.0
         if at == "crank":  # only the modes it may name (see the veto in run())
-            lo, hi = 50.0, min(hi, CRANK_FN_MAX_NYQUIST * self.d.cfg.wheel.teeth / 2.0 * self.d.op.speed_rpm / 60.0)
+            lo, hi = 50.0, min(hi, self._crank_fn_limit_hz())
         for fn in np.geomspace(lo, hi, 40):
             for zeta in ((0.01, 0.03, 0.1, 0.3) if at == "shaft" else (0.01, 0.03, 0.1, CRANK_ZETA_MAX)):
                 om = self.model.meas(apply_torsion(rigid, self.d.op.speed_rpm, self.model.j1, self.model.j2, fn, zeta,

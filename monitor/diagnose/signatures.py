@@ -118,7 +118,8 @@ def drift_free_mean(cycles: np.ndarray, t_start_s: np.ndarray, keep: np.ndarray,
     ``window_deg`` degrees of both: same crank phase, so the engine's own ripple cancels);
     a linear ramp of that size, centred on the cycle, is subtracted. Cycles without a
     consecutive successor (end of the data, a gap) are left out. Returns
-    ``{"mean": (720,), "used": bool mask, "drift_rad_s": per-cycle drift (nan unused)}``.
+    ``{"mean": (720,), "used": bool mask, "drift_rad_s": per-cycle drift (nan unused),
+    "cycles": the used cycles detrended (n_used, 720)}``.
     """
     c = np.asarray(cycles, float)
     t = np.asarray(t_start_s, float)
@@ -137,7 +138,7 @@ def drift_free_mean(cycles: np.ndarray, t_start_s: np.ndarray, keep: np.ndarray,
         raise ValueError("no kept cycle has a consecutive successor: the drift cannot be measured")
     ramp = (np.arange(npts) + 0.5) / npts - 0.5
     clean = c[used] - drift[used, None] * ramp[None, :]
-    return {"mean": clean.mean(axis=0), "used": used, "drift_rad_s": np.where(used, drift, np.nan)}
+    return {"mean": clean.mean(axis=0), "used": used, "drift_rad_s": np.where(used, drift, np.nan), "cycles": clean}
 
 
 RIPPLE_SCORE_PER_FRACTION = 10.0  # score 1.0 (the acceptance level) = 10 % of held-out variance explained
