@@ -136,6 +136,10 @@ def identification_block(cfg: EngineConfig, block: AveragedCycle, smoothing: flo
     c = np.asarray(block.cycle_omega_rad_s, dtype=float)
     if c.ndim != 2 or c.shape[0] < MISFIRE_MIN_CYCLES:
         return block, None
+    t_s = np.asarray(block.cycle_t_start_ns, dtype=float) * 1e-9
+    if t_s.shape != (c.shape[0],):
+        raise ValueError(f"block starting at {block.t_start_ns} ns: {c.shape[0]} cycle traces but "
+                         f"{t_s.size} cycle start times (cycle_t_start_ns); they must be one per cycle")
     ev = cycle_misfire_events(c, cfg, pooled=True)
     keep = ~np.asarray(ev["cycle_has_misfire"], dtype=bool)
     level = c[:, :30].mean(axis=1)
@@ -143,7 +147,6 @@ def identification_block(cfg: EngineConfig, block: AveragedCycle, smoothing: flo
     drifting = abs(moved) > DRIFT_REL * float(np.mean(c))
     if (not ev["count"] and not drifting) or keep.sum() < 2:
         return block, None
-    t_s = np.asarray(block.cycle_t_start_ns, dtype=float) * 1e-9
     try:
         dfm = drift_free_mean(c, t_s, keep)
     except ValueError:

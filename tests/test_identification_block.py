@@ -128,6 +128,15 @@ def test_too_few_cycles_are_not_judged(cfg):
     assert info is None and out.cycles_used == 5
 
 
+def test_cycle_times_that_do_not_match_the_cycles_are_a_clear_error(cfg):
+    from dataclasses import replace
+
+    blk = _block(_cycles(cfg, 3))
+    bad = replace(blk, cycle_t_start_ns=blk.cycle_t_start_ns[:-1])
+    with pytest.raises(ValueError, match="cycle start times"):
+        identification_block(cfg, bad)
+
+
 def test_the_node_fits_the_burning_cycles_of_a_misfiring_engine(tmp_path):
     """A misfire every 11 cycles in one cylinder, 3000 rpm WOT, 10-cycle blocks: every fired
     block's fit within 6 % of the truth in m and 2 % in duration (the same bench without

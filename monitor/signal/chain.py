@@ -44,7 +44,13 @@ class SignalOptions:
     disabled; ``"off"`` never learns (use a loaded estimate). Fired operation must not be
     learned without a reference ripple: its firing-order fluctuation looks exactly like
     wheel errors. ``min_learn_revolutions``: learned revolutions before a correction is
-    applied. ``smoothing``: ``"risk"``, ``"gcv"``, ``"none"`` or a number (see smoothing).
+    applied. ``learn_max_period_curvature``: a revolution is learned only when its two
+    neighbours' periods P_a, P_b and its own P_m satisfy |P_a + P_b - 2 P_m| <= this x P_m
+    (the trend correction is linear; 0: no limit). Measured on bench recordings: the last
+    motored revolutions, where the dynamometer already starts the ramp into the next phase,
+    taught a perfect wheel a run-out of 1e-5 to 5.5e-5 growing with the next phase's speed
+    (``revolutions_not_learned`` counts them). ``smoothing``: ``"risk"``, ``"gcv"``,
+    ``"none"`` or a number (see smoothing).
     """
 
     cycles_per_block: int = 20
@@ -57,6 +63,7 @@ class SignalOptions:
     apply_pitch: bool = True
     apply_runout: bool = True
     ramp_compensation: bool = True
+    learn_max_period_curvature: float = 1e-3
     smoothing: str | float = "risk"
     emit_partial_block: bool = False
 
@@ -80,6 +87,9 @@ class SignalOptions:
                 bad("learn_modes", f"unknown mode {m!r} (known: {OperatingPoint.MODES})")
         if not isinstance(self.min_learn_revolutions, int) or self.min_learn_revolutions < 1:
             bad("min_learn_revolutions", f"must be an integer >= 1, got {self.min_learn_revolutions!r}")
+        if not (isinstance(self.learn_max_period_curvature, (int, float)) and self.learn_max_period_curvature >= 0
+                and math.isfinite(self.learn_max_period_curvature)):
+            bad("learn_max_period_curvature", f"must be a number >= 0 (0: no limit), got {self.learn_max_period_curvature!r}")
         if isinstance(self.smoothing, str):
             if self.smoothing not in ("risk", "gcv", "none"):
                 bad("smoothing", f"must be 'risk', 'gcv', 'none' or a number, got {self.smoothing!r}")
@@ -158,6 +168,7 @@ class ChainStats:
     cam_disagreements: int
     cam_phase_assumed: int
     revolutions_learned: int
+    revolutions_not_learned: int
     cycles: int
     bad_cycles: int
     blocks: int
@@ -172,7 +183,8 @@ _STAT_INDEX = {
     "sync_losses": K.N_SYNC_LOSS, "sync_loss_gap_mismatch": K.N_LOSS_GAP, "sync_loss_lost_edges": K.N_LOSS_LOST,
     "sync_loss_implausible": K.N_LOSS_IMPLAUSIBLE, "sync_loss_restart": K.N_LOSS_RESTART,
     "revolutions": K.N_REV, "cam_phase_errors": K.N_CAM_ERR, "cam_disagreements": K.N_CAM_DISAGREE,
-    "cam_phase_assumed": K.N_PHASE_ASSUMED, "revolutions_learned": K.N_LEARN, "cycles": K.N_CYCLES,
+    "cam_phase_assumed": K.N_PHASE_ASSUMED, "revolutions_learned": K.N_LEARN,
+    "revolutions_not_learned": K.N_LEARN_SKIP, "cycles": K.N_CYCLES,
     "bad_cycles": K.N_BAD_CYCLE, "buffered_edges": K.BUF_COUNT,
 }
 
@@ -235,6 +247,7 @@ class SignalChain:
         self._fprm[K.F_MARGIN] = 3.0 * float(self.layout.interval_deg.max())
         self._fprm[K.F_T0_A] = self.layout.tooth0_crank_angle_deg[0]
         self._fprm[K.F_T0_B] = self.layout.tooth0_crank_angle_deg[1]
+        self._fprm[K.F_LEARN_CURV] = float(o.learn_max_period_curvature)
         self._wheel_f = wheel_table(self.layout)
         self._exp_cam = np.ascontiguousarray(self.layout.expected_cam)
         self._pinv = np.ascontiguousarray(np.linalg.pinv(first_order_design(self.layout)))

@@ -68,7 +68,8 @@ N_CYCLES = 44
 N_BAD_CYCLE = 45
 N_OVERFLOW = 46
 N_BAD_CAM = 47
-IST_SIZE = 48
+N_LEARN_SKIP = 48   # revolutions not learned: the speed trend around them was not linear
+IST_SIZE = 49
 
 # ---- float state (fst) ---------------------------------------------------------------
 NEXT_C = 0          # crank angle (segment frame) of the next cycle start
@@ -96,6 +97,7 @@ F_TIMER_HZ = 1
 F_MARGIN = 2
 F_T0_A = 3          # tooth-0 crank angle of a type-0 revolution
 F_T0_B = 4          # ... of a type-1 revolution
+F_LEARN_CURV = 5    # largest |P_a + P_b - 2 P_m| / P_m of a learned revolution (0: no limit)
 FPRM_SIZE = 8
 
 # ---- rows of the wheel table (wheel_f) -------------------------------------------------
@@ -185,6 +187,11 @@ def _learn(S, iprm, fprm, wheel_f, pinv, refspeed):
     pa = float(ring_t[a, nt] - ring_t[a, 0])
     pm = float(ring_t[m, nt] - ring_t[m, 0])
     pb = float(ring_t[b, nt] - ring_t[b, 0])
+    # the trend correction is linear: a revolution whose neighbours' periods say the speed
+    # bends (the dynamometer starting the ramp into the next phase) is not learned
+    if fprm[F_LEARN_CURV] > 0.0 and abs(pa + pb - 2.0 * pm) > fprm[F_LEARN_CURV] * pm:
+        ist[N_LEARN_SKIP] += 1
+        return
     s = (pa - pb) / (2.0 * pm) if iprm[P_RAMP] else 0.0
     typ = ring_i[m, 0]
     x = np.empty(nt)
