@@ -20,6 +20,35 @@ from monitor.diagnose.signatures import (cycle_misfire_events, drift_free_mean, 
                                          pressure_channel_summary, pressure_imep)
 
 
+def test_a_level_trend_through_a_block_is_taken_out_of_its_mean_cycle():
+    """Ten cycles of the same ripple on a level rising 0.03 rad/s per cycle (a dynamometer
+    settling): their mean carries a 720-deg ramp of 0.03 rad/s; with the trend removed the
+    mean is the ripple at the mean level, to the noise."""
+    import dataclasses
+
+    from monitor.diagnose.engine import level_trend_removed
+
+    @dataclasses.dataclass
+    class Blk:
+        omega_raw_rad_s: np.ndarray
+        cycle_speed_rpm: np.ndarray
+
+    theta = np.arange(720.0)
+    ripple = 300.0 + 2.0 * np.sin(np.radians(2 * theta)) + 0.3 * np.sin(np.radians(0.5 * theta))
+    rng = np.random.default_rng(1)
+    cycles = np.array([ripple + 0.03 * (c + (theta + 0.5) / 720.0) + 1e-4 * rng.standard_normal(720)
+                       for c in range(10)])
+    blk = Blk(cycles.mean(axis=0), cycles.mean(axis=1) * 30 / math.pi)
+    out = level_trend_removed(blk)
+    shape = ripple - ripple.mean()
+    before = blk.omega_raw_rad_s - blk.omega_raw_rad_s.mean() - shape
+    after = out.omega_raw_rad_s - out.omega_raw_rad_s.mean() - shape
+    assert np.sqrt(np.mean(before**2)) > 0.008  # the ramp: 0.03 / sqrt(12)
+    assert np.sqrt(np.mean(after**2)) < 2e-4
+    two = Blk(blk.omega_raw_rad_s, blk.cycle_speed_rpm[:2])
+    assert level_trend_removed(two) is two  # fewer than three cycles: no trend to measure
+
+
 def test_torsion_transfer_limits(engine):
     j1, j2 = split_inertia(engine)
     h = torsion_transfer(np.array([0.0, 0.1, 1e5]), j1, j2, 100.0, 0.05)
@@ -139,21 +168,10 @@ ALL = ["none", "torsional_flexibility", "friction", "compression_ratio", "cylind
        "tooth_pitch", "runout", "load_ripple", "heat_transfer"]
 
 
-#: measured misses, each failing the test if it starts passing (strict xfail)
-STIFF_CRANK_AT_PART_LOAD = (
-    "a stiff crankshaft (2.5-2.9e5 N m/rad, mode 550-600 Hz, order 13-14 at 2500 rpm) at 2500 rpm part "
-    "load: the torsion score is 0.09-0.18 < 0.5 because the noise estimate (half A - half B) includes the "
-    "halves' mean-speed difference, 0.037 rad/s here, 12x the shape noise; without it the torsion scores "
-    "12.7 and m, duration come from 21 % to 2.8 % off, but 3 of 47 evaluation recordings then go wrong "
-    "(heat transfer named friction twice, a run-out named imbalance), so that change is not adopted yet")
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("op", [(3000.0, 1.0), (2500.0, 0.8)], ids=["3000rpm_wot", "2500rpm_part"])
 @pytest.mark.parametrize("cause", ALL)
-def test_hidden_effect_every_cause(tmp_path, cause, op, request):
-    if cause == "torsional_flexibility" and op == (2500.0, 0.8):  # the draw is a crank of 2.9e5 N m/rad
-        request.applymarker(pytest.mark.xfail(reason=STIFF_CRANK_AT_PART_LOAD, strict=True))
+def test_hidden_effect_every_cause(tmp_path, cause, op):
     seed = random.Random(f"{cause}{op}").randrange(1 << 30)
     truth, res = _diagnose(tmp_path, cause, seed, *op)
     assert res["verdict"] == cause, (truth, [(f["cause"], round(f["score"], 2)) for f in res["findings"][:4]])
@@ -169,12 +187,10 @@ def test_hidden_effect_every_cause(tmp_path, cause, op, request):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("op", [(3000.0, 1.0), (2500.0, 0.8)], ids=["3000rpm_wot", "2500rpm_part"])
-def test_hidden_crankshaft_torsion(tmp_path, op, request):
+def test_hidden_crankshaft_torsion(tmp_path, op):
     """Torsion at the other place: the crankshaft between the engine masses and the flywheel
     that carries the sensor (a mode at 360-620 Hz, amplifying the engine's high orders). The
     shaft model alone does not represent it (the verdict was none, m off by 17-110 %)."""
-    if op == (2500.0, 0.8):  # the draw is a crank of 2.48e5 N m/rad
-        request.applymarker(pytest.mark.xfail(reason=STIFF_CRANK_AT_PART_LOAD, strict=True))
     rng = random.Random(f"crank{op}")
     hidden = {"crank_stiffness": rng.uniform(1e5, 3e5)}
     path = tmp_path / "crank.mcap"
@@ -239,3 +255,4 @@ def test_pressure_channel_evidence_of_a_misfire(tmp_path):
     imep_truth = np.mean([t["imep_pa"] for t in fired_truth(path)]) / 1e5
     assert abs(pc["imep_bar"] / imep_truth - 1.0) < 0.01, (pc["imep_bar"], imep_truth)
     assert "pressure channel" in mis["evidence"]
+

@@ -1,10 +1,11 @@
 """Wheel learning: pitch-error and run-out estimates against the injected truth; reference ripple; gating."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from monitor.bench.edges import PeriodicSpeed, WheelErrors, harmonic_ripple, synthesize_edges
+from monitor.bench.edges import PeriodicSpeed, SpeedFunction, WheelErrors, harmonic_ripple, synthesize_edges
 from monitor.signal.chain import SignalChain, SignalOptions
 from monitor.signal.errors import SignalError
 from monitor.signal.sync import WheelLayout
@@ -247,3 +248,34 @@ def test_reference_ripple_input_validation(engine):
     w = layout.interval_deg
     mean_cos = (np.sin(np.radians(2 * (a + w))) - np.sin(np.radians(2 * a))) / (2 * np.radians(w))
     assert np.allclose(g1[0] - 1, 0.01 * mean_cos, atol=2e-4 * 0.01 + 1e-4 * 0.01)
+
+
+def test_a_bending_speed_trend_is_not_learned(engine):
+    """The dynamometer starting the ramp into the next phase within the last learned
+    revolutions: the speed trend bends there, which the linear trend correction cannot
+    follow. Those revolutions are left out, so a perfect wheel stays perfect (measured on a
+    bench recording: a run-out of 5.5e-5 learned from the last motored revolutions)."""
+    phi0 = 38 * 360.0 + 100.0
+
+    def omega(phi):
+        x = np.clip((phi - phi0) / 360.0, 0.0, None)
+        return W0 * (1.0 + 0.03 * x**2)
+
+    s = synthesize_edges(engine, SpeedFunction(omega), n_cycles=20, jitter_s=10e-9, seed=5)
+    tk, c, cm = s.edge_arrays()
+    est = {}
+    for curv in (1e-3, 0.0):
+        chain = SignalChain(engine, replace(LEARN, learn_max_period_curvature=curv))
+        chain.feed_edges(tk, c, cm)
+        est[curv] = (chain.wheel_estimate(), chain.stats)
+    guarded, st = est[1e-3]
+    assert 1 <= st.revolutions_not_learned <= 3 and st.revolutions_learned >= 34
+    assert guarded.runout_rel < 2e-6, guarded.runout_rel
+    assert est[0.0][0].runout_rel > 10 * guarded.runout_rel and est[0.0][1].revolutions_not_learned == 0
+
+
+def test_learning_curvature_option_is_checked():
+    from monitor.signal.errors import SignalConfigError
+
+    with pytest.raises(SignalConfigError, match="learn_max_period_curvature"):
+        SignalOptions(learn_max_period_curvature=-1.0)

@@ -64,7 +64,6 @@ CRANK_FN_MAX_NYQUIST = 0.75  # a crank mode is named only below this fraction of
 TOOTH_PITCH_MIN_DEG = 0.015
 CR_MIN_DEV_REL = 0.01  # cranking CR off the declared value by more than this is a finding
 HALF_ORDER_SHARE_MIN = 0.25  # cylinder imbalance must gain in the half orders
-FRICTION_OVER_HEAT_MIN = 1.5  # friction (2 parameters) named over heat transfer (1) only above this score ratio
 # a good wheel's first order: 1e-4 mounting run-out plus the first-order part of 0.01 deg rms
 # random pitch errors, which alone reaches 1e-4 (learned on the evaluation's clean and
 # friction recordings: 1.1-2.2e-4); 1.5e-4 named clean recordings run-out
@@ -640,7 +639,13 @@ class Diagnoser:
             # dynamometer's speed recovery after each misfire) makes to the raw cycle mean (the
             # wheel errors are the same in every cycle and cancel in that difference)
             clean = drift_free_mean(d.cycles, d.cycle_t_s, ~ev["cycle_has_misfire"])
-            delta = clean["mean"] - d.cycles.mean(axis=0)
+            # against the raw cycle mean with the blocks' level trends out, as in trace_all
+            raw_mean = d.cycles.mean(axis=0)
+            if d.cycle_block is not None:
+                for blk in np.unique(d.cycle_block):
+                    sel = d.cycle_block == blk
+                    raw_mean = raw_mean - sel.mean() * level_trend_rad_s(d.cycles[sel].mean(axis=1)) * LEVEL_RAMP
+            delta = clean["mean"] - raw_mean
             delta -= delta.mean()  # the model runs at the measured mean speed: compare shapes
             if d.smoothing_lambda > 0:
                 delta = periodic_smoothing_spline(delta, 1.0, d.smoothing_lambda).values
@@ -753,16 +758,6 @@ class Diagnoser:
                     if size_ok:
                         f.evidence += "; wheel not learned (no motored phase): wheel causes ranked first"
                         f.score = top * 1.001 + (0.001 if f.cause == "tooth_pitch" else 0.0)
-        # a freed heat-transfer factor (one parameter) and friction-group scales (two) both move
-        # the losses; friction is preferred only when it explains clearly more, by
-        # FRICTION_OVER_HEAT_MIN (measured on the evaluation: friction changes 1.9-15x the
-        # heat-transfer candidate's score, heat-transfer changes 0.7-1.07x)
-        fr = next((f for f in findings if f.cause == "friction" and f.score > ACCEPT_SCORE), None)
-        ht = next((f for f in findings if f.cause == "heat_transfer" and f.score > ACCEPT_SCORE), None)
-        if fr is not None and ht is not None and ht.score < fr.score < FRICTION_OVER_HEAT_MIN * ht.score:
-            ht.evidence += (f"; ranked above friction (score {fr.score:.2f}, less than {FRICTION_OVER_HEAT_MIN:g}x "
-                            "this one with one parameter more)")
-            ht.score = fr.score * 1.001
         mis = next((f for f in findings if f.cause == "misfire" and f.score > ACCEPT_SCORE), None)
         imb = next((f for f in findings if f.cause == "cylinder_imbalance"), None)
         if mis is not None and imb is not None and imb.score >= mis.score:
@@ -819,11 +814,45 @@ def base_fit_of(data: "DiagnosisInput") -> dict:
             "chi2_held_out": float(chi2_ho), "sigma_rad_s": float(d.sigma), "effective_points": float(d.df)}
 
 
+def level_trend_removed(block):
+    """The block with the speed controller's level trend taken out of its mean cycle.
+
+    A dynamometer settling after a transition or swinging slowly (the bench at 2500 rpm
+    part load: about 1 Hz, 0.03 rad/s between neighbouring blocks) moves the level through
+    a block's cycles; their mean is then not periodic but carries a ramp of the level change
+    per cycle over its 720 deg, a repeatable 720-deg pattern (all orders, the half orders
+    included) that no engine model has. The slope r of the cycles' mean speeds (a least-
+    squares line over the cycle index: the engine's ripple is periodic and cancels in each
+    cycle's mean) gives that ramp, r (theta / 720 - 1/2), which is subtracted. Blocks with
+    fewer than three cycles are returned unchanged."""
+    r = level_trend_rad_s(np.asarray(block.cycle_speed_rpm, dtype=float) * math.pi / 30.0)
+    if r == 0.0:
+        return block
+    return replace(block, omega_raw_rad_s=np.asarray(block.omega_raw_rad_s, dtype=float) - r * LEVEL_RAMP)
+
+
+#: the shape a level change of 1 rad/s per cycle leaves in the mean cycle (720 points)
+LEVEL_RAMP = (np.arange(720.0) + 0.5) / 720.0 - 0.5
+
+
+def level_trend_rad_s(cycle_mean_rad_s: np.ndarray) -> float:
+    """Least-squares slope of consecutive cycles' mean speeds (rad/s per cycle); 0 for fewer
+    than three cycles."""
+    y = np.asarray(cycle_mean_rad_s, dtype=float)
+    n = y.size
+    if n < 3:
+        return 0.0
+    k = np.arange(n, dtype=float) - (n - 1) / 2.0
+    return float(np.sum(k * y) / np.sum(k * k))
+
+
 def _halves(blocks):
     """(A, B, all, lambda): A and B from the even and odd blocks, all three smoothed with the
-    lambda of all blocks (one measurement operator for the three, ``analysis.block_average``)."""
+    lambda of all blocks (one measurement operator for the three, ``analysis.block_average``),
+    each block's level trend removed first (:func:`level_trend_removed`)."""
     from ..analysis import block_average
 
+    blocks = [level_trend_removed(b) for b in blocks]
     all_, lam, _ = block_average(blocks)
     a = block_average(blocks, slice(0, None, 2), lam)[0]
     b = block_average(blocks, slice(1, None, 2), lam)[0]

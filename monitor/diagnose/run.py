@@ -118,11 +118,7 @@ def learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
     # the chain already applies this correction to the fired data the other candidates are
     # fitted on: when one of them is accepted too, it is what the model gets wrong, and the
     # (usually much larger) wheel gain ranks after it
-    # (not an imbalance accepted for its first order alone when the learned wheel is eccentric:
-    # that first order is what an imperfect run-out correction leaves)
-    others = [g["score"] for g in res["findings"] if g["accepted"]
-              and not (cause == "runout" and g["cause"] == "cylinder_imbalance"
-                       and g["parameters_after"].get("half_order_share", 1.0) < E.HALF_ORDER_SHARE_MIN)]
+    others = [g["score"] for g in res["findings"] if g["accepted"]]
     if others and f["accepted"] and f["score"] >= max(others):
         f["evidence"] += (f"; ranked after the accepted model finding(s) (its own gain score {score:.3g}): the "
                           "chain corrects the wheel before they are fitted")
