@@ -256,3 +256,13 @@ def test_pressure_channel_evidence_of_a_misfire(tmp_path):
     assert abs(pc["imep_bar"] / imep_truth - 1.0) < 0.01, (pc["imep_bar"], imep_truth)
     assert "pressure channel" in mis["evidence"]
 
+
+
+def test_cylinder_spread_of_a_finding():
+    from monitor.diagnose.engine import IMBALANCE_MIN_SPREAD_REL, _cylinder_spread
+
+    p = {f"form_factor_{k}": v for k, v in zip(range(1, 5), (3.0, 3.0, 3.0, 3.0))}
+    p |= {f"duration_deg_{k}": v for k, v in zip(range(1, 5), (80.0, 88.0, 80.0, 88.0))}
+    assert _cylinder_spread(p, 4) == pytest.approx(4.0 / 84.0)
+    assert _cylinder_spread({"form_factor": 3.0}, 4) == 0.0  # shared parameters: no spread
+    assert 4.0 / 84.0 > IMBALANCE_MIN_SPREAD_REL
