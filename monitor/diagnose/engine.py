@@ -1,8 +1,10 @@
 """Diagnosis: fit, look at what the fit leaves, name the cause, extend, refit, measure the gain.
 
-Data: the fired segment's averaged blocks split into two independent halves A (even
-blocks) and B (odd blocks); their difference is pure noise and gives the per-point noise
-variance sigma^2 of a half-trace. Each model (the base model and every extension, see
+Data: the fired segment's averaged blocks (each with its level trend taken out of its mean
+cycle, :func:`level_trend_removed`) split into two independent halves A (even blocks) and B
+(odd blocks); their difference about its mean is pure noise and gives the per-point noise
+variance sigma^2 of a half-trace (traces and models are compared about their means: the
+level is the measured mean speed, which no model shapes). Each model (the base model and every extension, see
 ``model.py``) is fitted on A and scored on B and vice versa: an extension is accepted
 only when it lowers the held-out chi^2 by more than ``ACCEPT_SCORE`` noise variances per
 point (score = held-out chi^2 reduction / (2 N)), i.e. when it explains structure that
