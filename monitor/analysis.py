@@ -343,7 +343,8 @@ def learn_wheel_errors(cfg: EngineConfig, events, segs: list[Segment], compressi
     if est.revolutions < 1:
         return None, {"learned": False, "reason": "motored phase too short to learn"}
     filt = filter_engine_orders(cfg, est, engine_orders) if engine_orders else est
-    info = {"learned": True, "revolutions": int(est.revolutions), "runout_rel": float(est.runout_rel),
+    info = {"learned": True, "revolutions": int(est.revolutions),
+            "revolutions_not_learned": int(chain.stats.revolutions_not_learned), "runout_rel": float(est.runout_rel),
             "runout_phase_deg": float(est.runout_phase_deg),
             "tooth_error_rms_deg": float(np.sqrt(np.mean(np.asarray(filt.tooth_error_deg) ** 2))),
             "engine_orders_removed": list(engine_orders)}

@@ -55,11 +55,12 @@ from .signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line
 CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
           "tooth_pitch", "runout", "load_ripple", "heat_transfer")
 # held-out chi2 gain of half a noise variance per effective point (about 30 chi2 units on a
-# 60-point trace). Measured on the 50-recording evaluation: no hidden effect scores <= 0.08 on
-# every non-wheel cause (run-out / tooth pitch are capped below the limit of a good wheel);
-# at 1.0, heat-transfer changes of 30 % scored 0.73-0.92 and went unnamed (46/50 against 49/50).
-# (0.5 once let cycle-to-cycle variation pass as imbalance, before imbalance had to gain in the
-# half orders.)
+# 60-point trace). Set with the old noise estimate (which held the halves' level difference):
+# at 1.0, heat-transfer changes of 30 % scored 0.73-0.92 and went unnamed. Re-measured with the
+# noise about the halves' means, on both evaluation sets: recordings without a hidden effect
+# score at most 0.111 on every non-wheel candidate but the capped imbalance (and the capped wheel
+# candidates); the weakest correctly named causes score 1.28 (heat transfer) and 0.79 (load
+# ripple at 4000 rpm).
 ACCEPT_SCORE = 0.5
 CRANK_ZETA_MAX = 0.2  # most damping of a crankshaft torsional mode the crank-torsion candidate may take
 CRANK_FN_MAX_NYQUIST = 0.75  # a crank mode is named only below this fraction of the tooth-rate Nyquist frequency
@@ -69,7 +70,7 @@ HALF_ORDER_SHARE_MIN = 0.25  # cylinder imbalance must gain in the half orders
 # cylinders differing by less than this (rms spread of the per-cylinder m or duration,
 # relative to their mean) are not named an imbalance: measured on the evaluation, a
 # repeatable half-order residual of about 2e-3 rad/s (its source not identified) fitted as
-# 0.4-1.2 % spreads of m (scores 0.6-2.0) on recordings without one, while the drawn
+# 0.3-1.2 % spreads of m (scores 0.6-2.0) on recordings without one, while the drawn
 # imbalances (10-15 % of m) were fitted as 5.9-8.1 %
 IMBALANCE_MIN_SPREAD_REL = 0.02
 # a good wheel's first order: 1e-4 mounting run-out plus the first-order part of 0.01 deg rms
