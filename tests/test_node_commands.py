@@ -81,10 +81,33 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
         start_sender_thread(tx, batches).join(20)
         threading.Event().wait(1.0)
         done.set()
-        _thread.interrupt_main()
+        # Ctrl-C; pressed again (every 3 s, only while the session loop runs) if the first was
+        # lost: a simulated interrupt that lands in a finalizer is "ignored" by CPython
+        # (twice in full clean-checkout runs the session then ran its 60 s out)
+        for _ in range(10):
+            if not in_session.is_set():
+                break
+            interrupts.append(1)
+            _thread.interrupt_main()
+            if left.wait(3.0):
+                break
 
     started = threading.Event()
     import monitor.acquisition.can_source as cs
+    import monitor.commands.live as live_cmd
+
+    in_session, left, interrupts = threading.Event(), threading.Event(), []
+    orig_session = live_cmd.run_session
+
+    def run_session(*a, **k):
+        in_session.set()
+        try:
+            return orig_session(*a, **k)
+        finally:
+            in_session.clear()
+            left.set()
+
+    live_cmd.run_session = run_session
 
     orig_start = cs.CanEdgeSource.start
 
@@ -101,9 +124,10 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
                    "--mode", "cranking", "--no-progress", "--headless", "--log", str(tmp_path / "log")])
     finally:
         cs.CanEdgeSource.start = orig_start
+        live_cmd.run_session = orig_session
         tx.shutdown()
     th.join(5)
-    assert done.is_set()
+    assert done.is_set() and interrupts
     assert rc == 0
     err = capsys.readouterr()
     assert "recorded" in err.err and "crank-monitor run summary" in err.out
