@@ -4,6 +4,7 @@ from __future__ import annotations
 import _thread
 import itertools
 import json
+import signal
 import threading
 
 import numpy as np
@@ -81,9 +82,7 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
         start_sender_thread(tx, batches).join(20)
         threading.Event().wait(1.0)
         done.set()
-        # Ctrl-C; pressed again (every 3 s, only while the session loop runs) if the first was
-        # lost: a simulated interrupt that lands in a finalizer is "ignored" by CPython
-        # (twice in full clean-checkout runs the session then ran its 60 s out)
+        # Ctrl-C (pressed again every 3 s while the session loop still runs, should one be lost)
         for _ in range(10):
             if not in_session.is_set():
                 break
@@ -117,6 +116,11 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
         return out
 
     cs.CanEdgeSource.start = start
+    # the Ctrl-C of a real command-line process: Python's own SIGINT handler. In full
+    # clean-checkout runs something earlier in the test session had replaced it (the
+    # simulated interrupts then do nothing: measured, the session ran its 60 s out).
+    found_handler = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     th = threading.Thread(target=send_then_interrupt, daemon=True)
     th.start()
     try:
@@ -125,6 +129,7 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
     finally:
         cs.CanEdgeSource.start = orig_start
         live_cmd.run_session = orig_session
+        signal.signal(signal.SIGINT, found_handler)
         tx.shutdown()
     th.join(5)
     assert done.is_set() and interrupts
