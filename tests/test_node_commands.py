@@ -116,9 +116,10 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
         return out
 
     cs.CanEdgeSource.start = start
-    # the Ctrl-C of a real command-line process: Python's own SIGINT handler. In full
-    # clean-checkout runs something earlier in the test session had replaced it (the
-    # simulated interrupts then do nothing: measured, the session ran its 60 s out).
+    # the Ctrl-C of an interactive command-line process: Python's own SIGINT handler. Under
+    # `.ci/run` started in the background the test process had none (SIGINT inherited as
+    # ignored, most likely), the simulated interrupts did nothing and the session ran its
+    # 60 s out (measured three times).
     found_handler = signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     th = threading.Thread(target=send_then_interrupt, daemon=True)
