@@ -82,31 +82,10 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
         start_sender_thread(tx, batches).join(20)
         threading.Event().wait(1.0)
         done.set()
-        # Ctrl-C (pressed again every 3 s while the session loop still runs, should one be lost)
-        for _ in range(10):
-            if not in_session.is_set():
-                break
-            interrupts.append(1)
-            _thread.interrupt_main()
-            if left.wait(3.0):
-                break
+        _thread.interrupt_main()
 
     started = threading.Event()
     import monitor.acquisition.can_source as cs
-    import monitor.commands.live as live_cmd
-
-    in_session, left, interrupts = threading.Event(), threading.Event(), []
-    orig_session = live_cmd.run_session
-
-    def run_session(*a, **k):
-        in_session.set()
-        try:
-            return orig_session(*a, **k)
-        finally:
-            in_session.clear()
-            left.set()
-
-    live_cmd.run_session = run_session
 
     orig_start = cs.CanEdgeSource.start
 
@@ -118,8 +97,8 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
     cs.CanEdgeSource.start = start
     # the Ctrl-C of an interactive command-line process: Python's own SIGINT handler. Under
     # `.ci/run` started in the background the test process had none (SIGINT inherited as
-    # ignored, most likely), the simulated interrupts did nothing and the session ran its
-    # 60 s out (measured three times).
+    # ignored: a Python started that way reports SIG_IGN), the simulated interrupt did nothing and the session ran its
+    # 60 s out (measured three times, once with the interrupt repeated every 3 s).
     found_handler = signal.getsignal(signal.SIGINT)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     th = threading.Thread(target=send_then_interrupt, daemon=True)
@@ -129,11 +108,10 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
                    "--mode", "cranking", "--no-progress", "--headless", "--log", str(tmp_path / "log")])
     finally:
         cs.CanEdgeSource.start = orig_start
-        live_cmd.run_session = orig_session
         signal.signal(signal.SIGINT, found_handler)
         tx.shutdown()
     th.join(5)
-    assert done.is_set() and interrupts
+    assert done.is_set()
     assert rc == 0
     err = capsys.readouterr()
     assert "recorded" in err.err and "crank-monitor run summary" in err.out
