@@ -8,6 +8,8 @@ file, units in the name; SI views (``bore_m`` ...) are properties.
 
 Bad input raises :class:`EngineConfigError` naming the key path (``engine.conrod_mm``)
 and the reason: unknown key, wrong type, missing required key, or a non-physical value.
+Values that size memory or work (teeth, cylinders, timer frequency and width, ...) have
+plausibility bounds (:data:`SIZING_BOUNDS`), checked before any other physics.
 """
 from __future__ import annotations
 
@@ -358,7 +360,51 @@ def _positive(path: str, value: float) -> None:
         raise EngineConfigError(path, f"must be > 0, got {value!r}")
 
 
+#: Plausibility bounds on the values that size memory or work (arrays per tooth, per
+#: cylinder, per ring, ...): ``key: (low, high, reason)``, both ends inclusive. A value
+#: outside is refused with the key, the bound and the reason, before anything is allocated.
+SIZING_BOUNDS: dict[str, tuple[float, float, str]] = {
+    "engine.cylinders": (1, 24, "per-cylinder models and arrays; no reciprocating engine has more than 24"),
+    "valves.intake_per_cylinder": (1, 6, "a cylinder head holds at most a few valves"),
+    "valves.exhaust_per_cylinder": (1, 6, "a cylinder head holds at most a few valves"),
+    "wheel.teeth": (4, 720, "per-tooth arrays and work; a crank wheel has at most one tooth per half degree"),
+    "sensor.timer_hz": (1.0e3, 1.0e12, "below 1 kHz a tooth is not resolved; no edge timer runs above 1 THz"),
+    "sensor.timer_bits": (8, 64, "edge timers are 8..64-bit counters"),
+    "friction.ring_count": (1, 10, "work per ring and step; a piston carries a few rings"),
+    "friction.main_bearings": (1, 25, "work per bearing; at most one more main bearing than cylinders"),
+}
+
+#: slowest crank speed the monitor handles [rpm]: the timer must not wrap within one
+#: tooth gap (the missing-tooth gap included) at this speed
+SLOWEST_RPM = 50.0
+
+
+def _check_bound(path: str, value: float) -> None:
+    low, high, reason = SIZING_BOUNDS[path]
+    ok = low <= value <= high if isinstance(value, int) else (math.isfinite(value) and low <= value <= high)
+    if not ok:
+        shown = repr(value) if len(repr(value)) <= 24 else f"{repr(value)[:12]}...({len(repr(value))} digits)"
+        raise EngineConfigError(path, f"must be in {low:g}..{high:g}, got {shown} ({reason})")
+
+
+def _check_sizing(cfg: EngineConfig) -> None:
+    for path in SIZING_BOUNDS:
+        tname, key = path.split(".")
+        _check_bound(path, getattr(getattr(cfg, tname), key))
+    w, s = cfg.wheel, cfg.sensor
+    if not 0 <= w.missing < w.teeth // 2:
+        raise EngineConfigError("wheel.missing", f"must be in 0..teeth/2 - 1 (0..{w.teeth // 2 - 1}), got {w.missing}")
+    gap_s = (w.missing + 1) / w.teeth * 60.0 / SLOWEST_RPM
+    wrap_s = 2.0**s.timer_bits / s.timer_hz
+    if wrap_s <= gap_s:
+        raise EngineConfigError(
+            "sensor.timer_bits",
+            f"a {s.timer_bits}-bit timer at {s.timer_hz:g} Hz wraps every {wrap_s:.3g} s, within one tooth gap "
+            f"({gap_s:.3g} s at {SLOWEST_RPM:g} rpm): the edge times could not be unwrapped")
+
+
 def _check_physics(cfg: EngineConfig) -> None:
+    _check_sizing(cfg)
     e = cfg.engine
     for key in ("bore_mm", "stroke_mm", "conrod_mm"):
         _positive(f"engine.{key}", getattr(e, key))
@@ -371,8 +417,6 @@ def _check_physics(cfg: EngineConfig) -> None:
         raise EngineConfigError("engine.compression_ratio", f"must be > 1, got {e.compression_ratio}")
     if e.compression_ratio > 30:
         raise EngineConfigError("engine.compression_ratio", f"{e.compression_ratio} is not plausible (> 30)")
-    if e.cylinders < 1:
-        raise EngineConfigError("engine.cylinders", f"must be >= 1, got {e.cylinders}")
     if len(e.firing_tdc_deg) != e.cylinders:
         raise EngineConfigError(
             "engine.firing_tdc_deg", f"needs one angle per cylinder ({e.cylinders}), got {len(e.firing_tdc_deg)}"
@@ -387,9 +431,6 @@ def _check_physics(cfg: EngineConfig) -> None:
     v = cfg.valves
     for key in ("intake_diameter_mm", "exhaust_diameter_mm", "intake_max_lift_mm", "exhaust_max_lift_mm"):
         _positive(f"valves.{key}", getattr(v, key))
-    for key in ("intake_per_cylinder", "exhaust_per_cylinder"):
-        if getattr(v, key) < 1:
-            raise EngineConfigError(f"valves.{key}", "must be >= 1")
     if v.intake_diameter_mm * v.intake_per_cylinder > 1.5 * e.bore_mm:
         raise EngineConfigError("valves.intake_diameter_mm", "valves do not fit in the bore")
     for key in ("intake_open_deg", "intake_close_deg", "exhaust_open_deg", "exhaust_close_deg"):
@@ -417,14 +458,6 @@ def _check_physics(cfg: EngineConfig) -> None:
             raise EngineConfigError(f"inertia.{key}", f"must be >= 0 kg m^2, got {val}")
     if cfg.inertia.rotating_total_kgm2 <= 0:
         raise EngineConfigError("inertia", "total rotating inertia must be > 0")
-    w = cfg.wheel
-    if w.teeth < 4:
-        raise EngineConfigError("wheel.teeth", f"must be >= 4, got {w.teeth}")
-    if not 0 <= w.missing < w.teeth // 2:
-        raise EngineConfigError("wheel.missing", f"must be in [0, teeth/2), got {w.missing}")
-    _positive("sensor.timer_hz", cfg.sensor.timer_hz)
-    if not 8 <= cfg.sensor.timer_bits <= 64:
-        raise EngineConfigError("sensor.timer_bits", f"must be in 8..64, got {cfg.sensor.timer_bits}")
     f = cfg.fuel
     _positive("fuel.lower_heating_value", f.lower_heating_value)
     _positive("fuel.stoich_air_fuel_ratio", f.stoich_air_fuel_ratio)
