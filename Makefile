@@ -18,7 +18,7 @@ export XDG_CACHE_HOME    := $(TMPENV)/cache
 export OPENBLAS_NUM_THREADS := 1
 export MPLBACKEND        := Agg
 
-.PHONY: test bench demo install clean test-slow soak diagnose-eval genset paper-lesson
+.PHONY: test bench demo install clean test-slow soak diagnose-eval foreign-eval genset paper-lesson
 
 $(PY):
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (or set PYTHON=...)"; exit 1; }
@@ -52,6 +52,10 @@ demo: $(STAMP)
 diagnose-eval: $(STAMP)
 	$(PY) -m monitor.diagnose.evaluate --n 50 --out benchmarks/results/diagnose_eval
 	$(PY) -m monitor.diagnose.evaluate --n 20 --variant other --out benchmarks/results/diagnose_eval_other
+
+# the 8 foreign-bench recordings (../shared/data/foreign-bench, not in the repository; skipped when absent)
+foreign-eval: $(STAMP)
+	$(PY) -m benchmarks.foreign_eval --out benchmarks/results/foreign_eval
 
 genset: $(STAMP)
 	$(PY) -m benchmarks.genset_study
