@@ -207,13 +207,23 @@ def inputs_from_op(op: OperatingPoint, speed_rpm: float | None = None) -> CycleI
     return CycleInputs(speed_rpm=float(speed_rpm or op.speed_rpm or 3000.0), fired=op.mode == "fired", **kw)
 
 
+#: fewest cycles of a short block: at an operating-point change (and at the end of the
+#: recording) the block in progress is closed with what it has when it holds at least this
+#: many cycles (the compression ratio from 3 cranking cycles, an 11-cycle DAQ record); fewer
+#: are dropped and counted (``ChainStats.discarded_cycles``)
+MIN_BLOCK_CYCLES = 3
+
+
 def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = None,
                    reference: dict | None = None, learn: bool = False,
-                   wheel=None) -> tuple[list[Segment], SignalChain]:
+                   wheel=None, min_block_cycles: int = MIN_BLOCK_CYCLES) -> tuple[list[Segment], SignalChain]:
     """Run the chain over recording events; blocks grouped by operating point.
 
-    ``reference``: {segment index: relative ripple (720)} to learn the wheel there (pass 2).
-    ``wheel``: a ``WheelEstimate`` to apply (frozen) from the start (pass 3).
+    A block never spans two operating points: at each ``OperatingPoint`` the block in
+    progress is closed (``SignalChain.flush``) and belongs to the phase it was measured in;
+    the same at the end of the recording. ``reference``: {segment index: relative ripple
+    (720)} to learn the wheel there (pass 2). ``wheel``: a ``WheelEstimate`` to apply
+    (frozen) from the start (pass 3).
     """
     opts = options or SignalOptions(pitch_learning="gated" if learn else "off")
     chain = SignalChain(cfg, opts)
@@ -225,6 +235,8 @@ def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = No
     pending_rip = None
     for ev in events:
         if isinstance(ev, OperatingPoint):
+            for b in chain.flush(min_block_cycles):
+                cur.add(b)
             if have_op or cur.blocks:
                 segs.append(cur)
             cur = Segment(ev, t_start_ns=ev.log_time_ns)
@@ -245,7 +257,7 @@ def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = No
             cur.t_end_ns = ev.log_time_ns
         elif isinstance(ev, PressureCycle):
             cur.pressure.append(ev)
-    for b in chain.finish():
+    for b in chain.finish() + chain.flush(min_block_cycles):
         cur.add(b)
     segs.append(cur)
     return segs, chain
@@ -281,6 +293,28 @@ def _ripple_for(cfg: EngineConfig, seg: Segment, cr: float) -> np.ndarray | None
 
 
 ENGINE_ORDERS = (2, 4, 6, 8)
+#: revolution orders not learned while firing: there the engine's own ripple is large and
+#: its model uncertain (combustion, heat transfer, friction of an I4 act at orders 2 and 4),
+#: so whatever the nominal model gets wrong there would be learned as wheel error. They stay
+#: uncorrected; their possible size goes into the parameters' standard errors.
+FIRED_UNLEARNED_ORDERS = (2, 4)
+
+
+def _fired_ripple_for(cfg: EngineConfig, seg: Segment, cr: float) -> np.ndarray | None:
+    """Relative speed ripple the nominal fired model (correlation start values) predicts for
+    a fired segment: the reference removed before learning the wheel while firing."""
+    from .identify.cranking import cycle_mean_speed_rpm
+    from .identify.pressure import fired_start_values
+    from .identify.speed import SpeedModel
+
+    if not seg.blocks:
+        return None
+    om, _, _ = seg.mean_omega()
+    c = cfg.replace(engine={"compression_ratio": cr})
+    op = inputs_from_op(seg.op, cycle_mean_speed_rpm(om))
+    m0, d0 = fired_start_values(c, op)
+    sim = SpeedModel(c, op).omega([(m0, d0, 1.0)] * c.engine.cylinders)
+    return sim / sim.mean() - 1.0
 
 
 def filter_engine_orders(cfg: EngineConfig, est, orders=ENGINE_ORDERS):
@@ -315,9 +349,12 @@ def filter_engine_orders(cfg: EngineConfig, est, orders=ENGINE_ORDERS):
 
 
 def learn_wheel_errors(cfg: EngineConfig, events, segs: list[Segment], compression_ratio: float,
-                       options: SignalOptions | None = None, engine_orders: tuple = ()):
+                       options: SignalOptions | None = None, engine_orders: tuple = (), fired: bool = True):
     """Wheel errors learned in the motored phases (model ripple, with the compression
-    ratio identified from cranking, removed); None when there is no steady motored phase.
+    ratio identified from cranking, removed); without a steady motored phase (and
+    ``fired``), in the steady fired phases against the nominal fired model's ripple, with
+    the revolution orders ``FIRED_UNLEARNED_ORDERS`` left out (``info["orders_not_learned"]``).
+    None when there is neither.
 
     ``engine_orders``: crank orders to drop from the learned pattern (see
     ``filter_engine_orders``). Off by default: measured on bench recordings, a random
@@ -333,21 +370,32 @@ def learn_wheel_errors(cfg: EngineConfig, events, segs: list[Segment], compressi
             rip = _ripple_for(cfg, s, compression_ratio)
             if rip is not None:
                 ref[i] = rip
+    phase = "motored"
+    if not ref and fired:
+        # no motored phase: learn while firing, the nominal model's ripple removed and the
+        # engine's low even orders left out (production ECUs learn while firing too)
+        for i, s in enumerate(segs):
+            if s.mode == "fired" and s.blocks:
+                rip = _fired_ripple_for(cfg, s, compression_ratio)
+                if rip is not None:
+                    ref[i] = rip
+        phase = "fired"
+        engine_orders = tuple(sorted(set(engine_orders) | set(FIRED_UNLEARNED_ORDERS)))
     if not ref:
-        return None, {"learned": False, "reason": "no steady motored phase"}
+        return None, {"learned": False, "reason": "no steady motored or fired phase"}
     base = options or SignalOptions()
     from dataclasses import replace as dc_replace
 
     _, chain = segment_events(cfg, events, dc_replace(base, pitch_learning="gated"), reference=ref, learn=True)
     est = chain.wheel_estimate()
     if est.revolutions < 1:
-        return None, {"learned": False, "reason": "motored phase too short to learn"}
+        return None, {"learned": False, "reason": f"{phase} phase too short to learn"}
     filt = filter_engine_orders(cfg, est, engine_orders) if engine_orders else est
-    info = {"learned": True, "revolutions": int(est.revolutions),
+    info = {"learned": True, "phase": phase, "revolutions": int(est.revolutions),
             "revolutions_not_learned": int(chain.stats.revolutions_not_learned), "runout_rel": float(est.runout_rel),
             "runout_phase_deg": float(est.runout_phase_deg),
             "tooth_error_rms_deg": float(np.sqrt(np.mean(np.asarray(filt.tooth_error_deg) ** 2))),
-            "engine_orders_removed": list(engine_orders)}
+            "engine_orders_removed": list(engine_orders), "orders_not_learned": list(engine_orders)}
     return filt, info
 
 

@@ -162,7 +162,9 @@ def _deriv_closed(par, meta, fresh, prods, burned, theta, y, dy, p_guess):
             ym = yb ** par[P_M]
             xb = 1.0 - math.exp(-par[P_A] * ym * yb)
             rate = par[P_A] * (par[P_M] + 1.0) / par[P_DUR] * ym * math.exp(-par[P_A] * ym * yb)
-            dm_burn = mu * rate / (1.0 - xb) if xb < 1.0 else 0.0
+            # P_COMBUST holds the combustion efficiency eta: eta x_b of the charge burns
+            eta = par[P_COMBUST]
+            dm_burn = mu * eta * rate / (1.0 - eta * xb) if eta * xb < 1.0 else 0.0
             if not two:
                 dm_burn = 0.0  # the burned zone is created by the caller at y0
     # ---- blow-by (leaves at the state of the zone it comes from) ----
@@ -403,7 +405,7 @@ def _run(par, meta, fresh, prods, burned, y0, theta0, dth, n_steps, rec_every, e
                 xb = 1.0 - math.exp(-par[P_A] * yb ** (par[P_M] + 1.0))
                 mu, tu, xr = y[S_MU], y[S_TU], y[S_XR]
                 uu, cvu, ru, _d = _unburned(meta, fresh, prods, tu, xr)
-                mlump = mu * xb
+                mlump = mu * par[P_COMBUST] * xb
                 tb = _adiabatic_flame_t(meta, burned, uu + ru * tu, p, 2200.0)
                 y[S_MU] = mu - mlump
                 y[S_MB] = mlump
@@ -467,6 +469,9 @@ class CycleInputs:
     ``form_factor`` / ``duration_deg`` None: start values from the Bonatesta and
     Lindstrom correlations (with the residual fraction of the converged cycle).
     ``soc_deg_atdc`` None: ignition + ``model.ignition_delay_deg``.
+    ``combustion_efficiency``: the fraction of the trapped charge that burns (the Wiebe
+    law x_b times it); the rest leaves unburned at exhaust valve opening (Heywood 1988,
+    sec. 3.5: 0.95-0.98 for lean to stoichiometric SI engines).
     """
 
     speed_rpm: float = 3000.0
@@ -481,6 +486,7 @@ class CycleInputs:
     compression_ratio: float | None = None
     exhaust_pressure_pa: float | None = None
     fired: bool = True
+    combustion_efficiency: float = 1.0
 
     def validate(self) -> None:
         checks = [
@@ -493,6 +499,7 @@ class CycleInputs:
             (self.duration_deg is None or 5.0 <= self.duration_deg <= 200.0, f"duration_deg must be in [5, 200], got {self.duration_deg}"),
             (0.0 < self.cf_heat <= 10.0, f"cf_heat must be in (0, 10], got {self.cf_heat}"),
             (self.compression_ratio is None or 2.0 < self.compression_ratio < 30.0, f"compression_ratio must be in (2, 30), got {self.compression_ratio}"),
+            (0.5 <= self.combustion_efficiency <= 1.0, f"combustion_efficiency must be in [0.5, 1], got {self.combustion_efficiency}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -617,7 +624,7 @@ class CycleModel:
         par[P_NPOLY] = opt.n_poly_motored
         par[P_Y0] = min(0.5, (m + 1.0) * opt.burned_zone_start_steps * opt.step_deg / dur)
         par[P_LHV] = tab.lower_heating_value_j_kg
-        par[P_COMBUST] = 1.0 if inp.fired else 0.0
+        par[P_COMBUST] = inp.combustion_efficiency if inp.fired else 0.0
         return par
 
     def initial_ivc_state(self, inp: CycleInputs, geom: Geometry, tab, residual_fraction: float = 0.05,
@@ -727,7 +734,7 @@ class CycleModel:
             y = np.clip((a_rel - soc) / dur, 0.0, 1.0)
             a = self.cfg.model.wiebe_a
             rate = np.where((y > 0) & (y < 1), a * (m + 1) / dur * y**m * np.exp(-a * y ** (m + 1)), 0.0)
-            rate = rate * fuel_mass * tab.lower_heating_value_j_kg
+            rate = rate * inp.combustion_efficiency * fuel_mass * tab.lower_heating_value_j_kg
         heat_loss = _cyclic_rate(rec[R_DQW, keep], idx[keep])
         # IMEP: gross over -180..180 (cycle frame 540..900), net over the full cycle
         w_rec = rec[R_W]

@@ -380,6 +380,26 @@ class SignalChain:
             out.append(self._finalize())
         return out
 
+    @property
+    def pending_cycles(self) -> int:
+        """Complete cycles of the block in progress (not yet emitted)."""
+        return len(self._pending)
+
+    def flush(self, min_cycles: int = 1, log_time_ns: int = 0) -> list[AveragedCycle]:
+        """Close the block in progress early, e.g. at an operating-point change: its cycles
+        become a short block when there are at least ``min_cycles`` of them, otherwise they
+        are dropped (counted in ``discarded_cycles``). Either way the next block starts
+        with the next cycle, so no block mixes two operating points. Returns [] or [block]."""
+        if isinstance(min_cycles, bool) or not isinstance(min_cycles, int) or min_cycles < 1:
+            raise SignalConfigError(f"flush: min_cycles must be an integer >= 1, got {min_cycles!r}")
+        if not self._pending:
+            return []
+        if len(self._pending) < min_cycles:
+            self._discarded += len(self._pending)
+            self._pending.clear()
+            return []
+        return [self._finalize(log_time_ns)]
+
     def _run(self, ticks: np.ndarray, counters: np.ndarray, cam: np.ndarray, drain: bool,
              log_time_ns: int = 0) -> list[AveragedCycle]:
         st = self._state
