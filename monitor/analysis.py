@@ -209,9 +209,11 @@ def inputs_from_op(op: OperatingPoint, speed_rpm: float | None = None) -> CycleI
 
 #: fewest cycles of a short block: at an operating-point change (and at the end of the
 #: recording) the block in progress is closed with what it has when it holds at least this
-#: many cycles (the compression ratio from 3 cranking cycles, an 11-cycle DAQ record); fewer
-#: are dropped and counted (``ChainStats.discarded_cycles``)
-MIN_BLOCK_CYCLES = 3
+#: many complete cycles (two: a mean and a cycle-to-cycle scatter for the smoothing rule; an
+#: 11-cycle DAQ record is one block); fewer are dropped and counted
+#: (``ChainStats.discarded_cycles``). Measured on the bench: sync and cam phase cost about two
+#: cycles from standstill, so 4 cranking cycles (2 s at 250 rpm) give 2 complete ones.
+MIN_BLOCK_CYCLES = 2
 
 
 def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = None,
@@ -399,14 +401,22 @@ def learn_wheel_errors(cfg: EngineConfig, events, segs: list[Segment], compressi
     return filt, info
 
 
+class NothingIdentifiable(ValueError):
+    """The recording is valid but holds nothing that can be identified (the message says why)."""
+
+
 def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: bool = True,
-                      fit_blocks: bool = False, progress=None) -> AnalysisResult:
-    """Identify compression ratio (from cranking) and per-cylinder combustion parameters."""
+                      fit_blocks: bool = False, progress=None, cycles_per_block: int = 20) -> AnalysisResult:
+    """Identify compression ratio (from cranking) and per-cylinder combustion parameters.
+
+    ``cycles_per_block``: cycles averaged per block; a phase shorter than a block is one
+    short block down to ``MIN_BLOCK_CYCLES``. Raises ``NothingIdentifiable`` when neither a
+    cranking phase (compression ratio) nor a steady fired phase (combustion) has a block."""
     from replay.mcap_io import read_recording
 
     from .identify.cranking import cycle_mean_speed_rpm, fit_compression_ratio
     from .identify.measurement import MeasurementOperator
-    from .identify.speed import fit_speed
+    from .identify.speed import SpeedFitOptions, fit_speed
 
     if source not in SOURCES:
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
@@ -414,7 +424,8 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
     rec = read_recording(path)
     cfg = rec.engine
     problems = [f"{p.kind}: {p.message}" if hasattr(p, "kind") else str(p) for p in rec.problems]
-    segs, chain = segment_events(cfg, rec.events)
+    sig = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
+    segs, chain = segment_events(cfg, rec.events, sig)
     if progress:
         progress("signal chain", 0.2)
     # -- compression ratio from cranking ---------------------------------------------------
@@ -433,9 +444,9 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
     # -- wheel learning in motored phases (pass 2), applied frozen (pass 3) -------------------
     wheel = {"learned": False, "reason": "disabled"}
     if learn_wheel and source in ("speed", "both"):
-        est, wheel = learn_wheel_errors(cfg, rec.events, segs, cr)
+        est, wheel = learn_wheel_errors(cfg, rec.events, segs, cr, sig)
         if est is not None:
-            segs3, _ = segment_events(cfg, rec.events, wheel=est)
+            segs3, _ = segment_events(cfg, rec.events, sig, wheel=est)
             if len(segs3) == len(segs):
                 segs = segs3
     if progress:
@@ -457,7 +468,9 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
             om, lam, n = block_average([b for b, _ in cleaned])
             entry["cycles_identified"] = n
             op = inputs_from_op(s.op)
-            fit = fit_speed(cfg_id, om, op, measurement=MeasurementOperator(cfg_id, lam))
+            fit = fit_speed(cfg_id, om, op, measurement=MeasurementOperator(cfg_id, lam),
+                            options=SpeedFitOptions(unlearned_wheel_orders=tuple(wheel.get("orders_not_learned", ())))
+                            if wheel.get("phase") == "fired" else None)
             entry["speed"] = {"cylinders": fit.cylinders, "residual_rms_rad_s": fit.residual_rms_rad_s,
                               "iterations": fit.fit.iterations, "model_evaluations": fit.fit.model_evaluations,
                               "wall_time_s": fit.fit.wall_time_s, "active_bounds": fit.fit.active_bounds,
@@ -465,11 +478,30 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
                               "noise_rad_s": float(np.mean([b.noise_rad_s for b, _ in cleaned]))}
             entry["_omega_meas"] = om
             entry["_omega_sim"] = fit.omega_sim_rad_s
+            entry["start_of_combustion"] = {
+                "convention": "ignition + model.ignition_delay_deg (the seed paper: at ignition, delay 0)",
+                "ignition_delay_deg": float(cfg_id.model.ignition_delay_deg),
+                "soc_deg_atdc": float(fit.cylinders[0]["soc_deg_atdc"]),
+                "text": "m and duration depend on this convention; mfb10/50/90_deg_atdc do not"}
+            entry["load_torque"] = {
+                "model": "balanced",
+                "text": "the load torque balancing the model's cycle (periodic steady state); the recording's "
+                        "measured load_torque_nm is not used by the speed fit yet",
+                "measured_nm": s.op.load_torque_nm}
         if source in ("pressure", "both"):
             entry["pressure"] = _pressure_fits(cfg_id, s, segs)
         fired.append(entry)
         if progress:
             progress(f"fired segment {si + 1}/{len(fired_segs)}", 0.5 + 0.5 * (si + 1) / max(len(fired_segs), 1))
+    if source == "pressure" and not any(f.get("pressure") for f in fired):
+        raise NothingIdentifiable(f"{path}: --source pressure, but no fired phase has cylinder pressure cycles "
+                                  f"(/cylinder/<k>/pressure): nothing to identify from pressure")
+    if not fired and cranking is None:
+        why = "; ".join(f"{s.mode} phase: {len(s.blocks)} steady blocks, {s.transient_blocks} transient" for s in segs)
+        raise NothingIdentifiable(
+            f"{path}: nothing identifiable: no cranking phase and no steady fired phase with at least one block of "
+            f">= {MIN_BLOCK_CYCLES} cycles ({why or 'no complete cycle'}; chain: {chain.stats.cycles} cycles, "
+            f"{chain.stats.discarded_cycles} in phases too short)")
     seg_info = [{"mode": s.mode, "blocks": len(s.blocks), "transient_blocks": s.transient_blocks,
                  "cycles": int(sum(b.cycles_used for b in s.blocks)),
                  "speed_rpm": s.op.speed_rpm, "pressure_cycles": len(s.pressure)} for s in segs]

@@ -14,11 +14,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="identify from the crank speed (default), the pressure channel, or both")
     p.add_argument("--no-wheel-learning", action="store_true", help="do not learn tooth/run-out errors")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--cycles-per-block", type=_block_cycles, default=20, metavar="N",
+                   help="cycles averaged per block (default 20); a phase shorter than a block is identified "
+                        "on what it has, down to 3 cycles")
+
+
+def _block_cycles(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--cycles-per-block must be a whole number, got {text!r}") from None
+    if not 1 <= n <= 1000:
+        raise argparse.ArgumentTypeError(f"--cycles-per-block must be in 1..1000, got {n}")
+    return n
 
 
 def summary_json(res) -> dict:
     """The documented JSON shape: engine-level figures plus per-cylinder parameters of the
-    first fired segment (all segments under ``segments_fired``)."""
+    steady fired segment with the most identified cycles (``steady_segment`` is its index in
+    ``segments_fired``, which lists all of them)."""
     from monitor.results import public_json
 
     d = public_json(res.to_json())
@@ -27,7 +41,9 @@ def summary_json(res) -> dict:
            "segments": d["segments"], "segments_fired": d["fired"], "problems": d["problems"],
            "wall_time_s": d["wall_time_s"]}
     if d["fired"]:
-        f0 = d["fired"][0]
+        i0 = max(range(len(d["fired"])), key=lambda i: (d["fired"][i].get("cycles_identified", d["fired"][i]["cycles"]), -i))
+        f0 = d["fired"][i0]
+        out["steady_segment"] = i0
         sp = f0.get("speed") or {}
         out["cylinders"] = sp.get("cylinders", [])
         out["residual_rms_rad_s"] = sp.get("residual_rms_rad_s")
@@ -46,8 +62,14 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"  [{frac * 100:5.1f} %] {stage}", file=sys.stderr, flush=True)
 
-    res = analyze_recording(args.recording, source=args.source, learn_wheel=not args.no_wheel_learning,
-                            progress=progress)
+    from monitor.analysis import NothingIdentifiable
+
+    try:
+        res = analyze_recording(args.recording, source=args.source, learn_wheel=not args.no_wheel_learning,
+                                progress=progress, cycles_per_block=args.cycles_per_block)
+    except NothingIdentifiable as exc:
+        print(f"monitor identify: {exc}", file=sys.stderr)
+        return 1
     out = summary_json(res)
     if args.json:
         json.dump(out, sys.stdout, allow_nan=False)
@@ -71,12 +93,16 @@ def run(args: argparse.Namespace) -> int:
             sp = f["speed"]
             print(f"  speed fit: residual {sp['residual_rms_rad_s']:.2e} rad/s rms (noise {sp['noise_rad_s']:.1e}), "
                   f"{sp['iterations']} iterations, {sp['wall_time_s']:.2f} s")
-            print("  cyl   form_factor      duration_deg      cf_heat         IMEP [bar]  MFB50")
+            print("  cyl   form_factor      duration_deg      cf_heat         IMEP [bar]  MFB10/50/90 [deg ATDC]")
             for c in sp["cylinders"]:
                 print(f"  {c['cylinder']:>3}   {c['form_factor']:6.3f}+-{c['form_factor_stderr']:.3f}   "
                       f"{c['duration_deg']:6.2f}+-{c['duration_deg_stderr']:.2f}   "
                       f"{c['cf_heat']:5.3f}+-{c['cf_heat_stderr']:.3f}   {c['imep_pa'] / 1e5:7.3f}   "
-                      f"{c['mfb50_deg_atdc']:5.1f}")
+                      f"{c['mfb10_deg_atdc']:5.1f} / {c['mfb50_deg_atdc']:5.1f}+-{c['mfb50_deg_atdc_stderr']:.1f}"
+                      f" / {c['mfb90_deg_atdc']:5.1f}")
+                if c.get("wheel_limited"):
+                    print(f"        MFB50 uncertainty set by the wheel orders {c['wheel_orders_unidentified']} that "
+                          f"could not be learned here (+-{c['mfb50_deg_atdc_stderr_wheel']:.1f} deg)")
         if "pressure" in f:
             for k, p in f["pressure"].items():
                 print(f"  pressure cyl {k}: m {p['form_factor']:.3f}, duration {p['duration_deg']:.2f}, "

@@ -58,6 +58,21 @@ class SpeedFitOptions:
     # warm start: stop when the next step would move every parameter by less than this
     # fraction of its standard error (None: the usual ftol/xtol rules only)
     warm_stop_stderr: float | None = 0.02
+    # revolution orders of a wheel error fitted with the combustion parameters (cos and sin
+    # amplitude of the relative speed error each): the orders the wheel learning left out
+    # (``analysis.FIRED_UNLEARNED_ORDERS`` when learned while firing). Their covariance with
+    # the combustion parameters is in the standard errors.
+    wheel_orders: tuple[int, ...] = ()
+    # bound of each wheel coefficient: a tooth-position error of this amplitude [deg] at
+    # that order (relative speed error q x amplitude in rad)
+    wheel_max_deg: float = 0.2
+    # revolution orders of the wheel error left uncorrected and not fitted (learned while
+    # firing, ``analysis.FIRED_UNLEARNED_ORDERS``): a normal wheel's error there, of
+    # ``wheel_order_sigma_deg`` per cos/sin coefficient (0.04 deg rms tooth error spread
+    # over the 29 orders of a 60-2 wheel: 0.04 / sqrt(29)), is propagated through the fit into
+    # ``<param>_stderr_wheel`` and the total ``mfb50_deg_atdc_stderr``
+    unlearned_wheel_orders: tuple[int, ...] = ()
+    wheel_order_sigma_deg: float = 0.0074
 
 
 @dataclass
@@ -70,9 +85,11 @@ class SpeedFit:
     cylinder_results: list
     crank: object
     options: SpeedFitOptions
+    wheel: list = field(default_factory=list)  # the wheel orders fitted with the combustion
 
     def to_json(self) -> dict:
         return {"cylinders": self.cylinders, "residual_rms_rad_s": self.residual_rms_rad_s,
+                "wheel_orders_fitted": self.wheel,
                 "iterations": self.fit.iterations, "model_evaluations": self.fit.model_evaluations,
                 "wall_time_s": self.fit.wall_time_s, "active_bounds": self.fit.active_bounds,
                 "success": self.fit.success}
@@ -285,6 +302,22 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
         x0.append(float(np.mean([s["cf_heat"] for s in starts])))
         lo.append(ref["cf_heat"] * (1 - rb["cf_heat"]))
         hi.append(ref["cf_heat"] * (1 + rb["cf_heat"]))
+    n_comb = len(names)
+    orders = tuple(int(q) for q in o.wheel_orders)
+    phi = np.radians(np.arange(720.0))
+    basis = np.empty((720, 2 * len(orders)))
+    for i, q in enumerate(orders):
+        if q < 1:
+            raise ValueError(f"wheel_orders must be revolution orders >= 1, got {q}")
+        basis[:, 2 * i] = np.cos(q * phi)
+        basis[:, 2 * i + 1] = np.sin(q * phi)
+        amp = q * np.radians(o.wheel_max_deg)
+        for c in ("cos", "sin"):
+            names.append(f"wheel_{c}_{q}")
+            x0.append(0.0)
+            lo.append(-amp)
+            hi.append(amp)
+    x_scale = np.array([abs(v) if i < n_comb else hi[i] for i, v in enumerate(x0)])
     x0 = np.clip(np.array(x0), np.array(lo) + 1e-12, np.array(hi) - 1e-12)
     if weights is None:
         w = combustion_weights(cfg) if o.weights == "combustion" else np.ones(720)
@@ -294,23 +327,34 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
 
     meas = measurement if measurement is not None else (lambda v: v)
 
+    def unpack(x):
+        return _unpack(x[:n_comb], n, o.share_cf)
+
+    def factor(x):
+        """The measured trace's relative wheel error at the fitted orders (1 without)."""
+        return 1.0 + basis @ x[n_comb:] if orders else 1.0
+
     def residual(x):
-        return sw * (om - meas(sm.omega(_unpack(x, n, o.share_cf))))
+        return sw * (om - meas(sm.omega(unpack(x))) * factor(x))
 
     def residual_sweep(x):
-        return sw * (om - meas(sm.omega_sweep(_unpack(x, n, o.share_cf))))
+        return sw * (om - meas(sm.omega_sweep(unpack(x))) * factor(x))
 
     def jac(x, r, sweep=False):
         """Structured forward-difference Jacobian about the periodic model at x. ``sweep``:
-        ``r`` may be a one-sweep residual, so the base omega is recomputed here."""
-        per = _unpack(x, n, o.share_cf)
+        ``r`` may be a one-sweep residual, so the base omega is recomputed here. The wheel
+        columns are analytic."""
+        per = unpack(x)
         base = [sm.cylinder(k, *p) for k, p in enumerate(per)]
         pr = np.vstack([b.pressure_pa for b in base])
-        om_base = meas(sm.crank(pr).omega_rad_s) if sweep else om - r / np.where(sw > 0, sw, 1)
+        fx = factor(x)
+        om_base = meas(sm.crank(pr).omega_rad_s) if sweep else (om - r / np.where(sw > 0, sw, 1)) / fx
         col = sm.cylinder_pressure_closed if o.fast_jacobian else sm.cylinder_pressure_fd
         J = np.empty((720, x.size))
         npk = 2 if o.share_cf else 3
-        for j in range(x.size):
+        for j in range(n_comb, x.size):
+            J[:, j] = -sw * om_base * basis[:, j - n_comb]
+        for j in range(n_comb):
             h = o.fd_rel_step * max(abs(x[j]), 1e-6)
             if x[j] + h > hi_arr[j]:
                 h = -h
@@ -323,7 +367,7 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
                 pr2 = pr.copy()
                 pr2[k] = col(k, *p, base[k])
             om2 = meas(sm.crank(pr2).omega_rad_s)
-            J[:, j] = -sw * (om2 - om_base) / h
+            J[:, j] = -sw * (om2 - om_base) * fx / h
         return J
 
     hi_arr = np.array(hi)
@@ -332,12 +376,12 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     warm = jacobian is not None and np.shape(jacobian) == (720, x0.size)
     if warm and o.warm_sweeps and o.method == "lm":
         fr = _fit_warm(residual_sweep, residual, lambda x, r: jac(x, r, sweep=True), x0, lo, hi, names, jacobian, o,
-                       count, sm, lambda x: _unpack(x, n, o.share_cf))
+                       count, sm, unpack, x_scale)
     else:
-        fr = fit(residual, x0, lo, hi, names, jac=jac, x_scale=np.abs(x0), max_nfev=o.max_nfev,
+        fr = fit(residual, x0, lo, hi, names, jac=jac, x_scale=x_scale, max_nfev=o.max_nfev,
                  count_model=count, method=o.method, jac0=jacobian if warm else None,
                  stderr_tol=o.warm_stop_stderr if warm and o.method == "lm" else None)
-    per = _unpack(fr.x, n, o.share_cf)
+    per = unpack(fr.x)
     crank = sm.omega(per, return_all=True)
     cyl_res = [sm.cylinder(k, *p) for k, p in enumerate(per)]
     stderr = fr.stderr
@@ -349,17 +393,97 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
             nm = "cf_heat" if (o.share_cf and p == "cf_heat") else f"{p}_{k + 1}"
             d[f"{p}_stderr"] = float(stderr[names.index(nm)])
         d["imep_pa"] = float(cyl_res[k].imep_net_pa)
-        d["mfb50_deg_atdc"] = float(cyl_res[k].mfb50_deg_atdc)
+        for f in (10, 50, 90):
+            d[f"mfb{f}_deg_atdc"] = float(getattr(cyl_res[k], f"mfb{f}_deg_atdc"))
+        d["burn_10_90_deg"] = d["mfb90_deg_atdc"] - d["mfb10_deg_atdc"]
+        d["soc_deg_atdc"] = float(cyl_res[k].soc_deg_atdc)
         cyls.append(d)
-    resid = om - meas(crank.omega_rad_s)
+    _wheel_uncertainty(cfg, cyls, fr, names, n_comb, o, sw, meas(crank.omega_rad_s) * factor(fr.x), phi)
+    wheel_out = []
+    for i, q in enumerate(orders):
+        a, b = fr.x[n_comb + 2 * i], fr.x[n_comb + 2 * i + 1]
+        sa, sb = stderr[n_comb + 2 * i], stderr[n_comb + 2 * i + 1]
+        amp = float(np.hypot(a, b))
+        # a tooth-position error e(phi) of amplitude A at order q gives a relative speed
+        # error of amplitude q A (rad): report the angle
+        wheel_out.append({"order": q, "cos_rel": float(a), "sin_rel": float(b), "cos_rel_stderr": float(sa),
+                          "sin_rel_stderr": float(sb), "tooth_error_amplitude_deg": float(np.degrees(amp / q)),
+                          "tooth_error_amplitude_stderr_deg": float(np.degrees(np.hypot(sa, sb) / np.sqrt(2) / q))})
+    resid = om - meas(crank.omega_rad_s) * factor(fr.x)
     fr.wall_time_s = time.perf_counter() - t0
-    return SpeedFit(cylinders=cyls, fit=fr, omega_sim_rad_s=crank.omega_rad_s, residual_rad_s=resid,
+    return SpeedFit(cylinders=cyls, fit=fr, omega_sim_rad_s=crank.omega_rad_s, residual_rad_s=resid, wheel=wheel_out,
                     residual_rms_rad_s=float(np.sqrt(np.mean(resid**2))), cylinder_results=cyl_res, crank=crank,
                     options=o)
 
 
+def _mfb50_gradient(cfg: EngineConfig, c: dict) -> np.ndarray:
+    """d MFB50 / d (form factor, duration) of one cylinder's Wiebe law [deg per unit]."""
+    from ..engine.combustion import burn_angle_deg
+
+    a = cfg.model.wiebe_a
+    f = lambda m, d: burn_angle_deg(0.5, c["soc_deg_atdc"], d, m, a)  # noqa: E731
+    hm, hd = 1e-4 * c["form_factor"], 1e-4 * c["duration_deg"]
+    return np.array([(f(c["form_factor"] + hm, c["duration_deg"]) - f(c["form_factor"] - hm, c["duration_deg"])) / (2 * hm),
+                     (f(c["form_factor"], c["duration_deg"] + hd) - f(c["form_factor"], c["duration_deg"] - hd)) / (2 * hd)])
+
+
+def _wheel_uncertainty(cfg: EngineConfig, cyls: list[dict], fr: FitResult, names: list[str], n_comb: int,
+                       o: SpeedFitOptions, sw: np.ndarray, om_fit: np.ndarray, phi: np.ndarray) -> None:
+    """Standard errors of the combustion parameters and MFB50, in place in ``cyls``.
+
+    Statistical: from the fit's Jacobian and residual (``<p>_stderr``). Wheel: a wheel error
+    at ``o.unlearned_wheel_orders`` (left uncorrected) of ``o.wheel_order_sigma_deg`` per
+    coefficient moves the least-squares optimum by dx = -(J^T J)^-1 J^T J_w w, J_w the
+    trace's change per wheel coefficient (relative speed error q x angle): its covariance
+    A Sigma_w A^T gives ``<p>_stderr_wheel``. ``mfb50_deg_atdc_stderr`` combines both through
+    the Wiebe law's MFB50 gradient; ``wheel_limited`` is set when the wheel part dominates."""
+    J = fr.jacobian
+    cov = None
+    if J is not None and np.shape(J)[0] == 720:
+        J = np.asarray(J, dtype=float)
+        dof = max(J.shape[0] - J.shape[1], 1)
+        try:
+            cov = np.linalg.pinv(J.T @ J) * float(np.sum(np.asarray(fr.residual) ** 2)) / dof
+        except (np.linalg.LinAlgError, TypeError):
+            cov = None
+    cov_w = None
+    uw = tuple(int(q) for q in o.unlearned_wheel_orders)
+    if uw and J is not None and cov is not None:
+        cols, sig = [], []
+        for q in uw:
+            for fn in (np.cos, np.sin):
+                cols.append(-sw * om_fit * fn(q * phi))
+                sig.append(q * np.radians(o.wheel_order_sigma_deg))
+        Jw = np.vstack(cols).T
+        A = -np.linalg.pinv(J) @ Jw
+        cov_w = (A * np.square(sig)) @ A.T
+    for c in cyls:
+        k = c["cylinder"]
+        idx = []
+        for p in ("form_factor", "duration_deg"):
+            nm = f"{p}_{k}"
+            idx.append(names.index(nm) if nm in names else None)
+        g = _mfb50_gradient(cfg, c)
+        if cov is not None and None not in idx:
+            sub = cov[np.ix_(idx, idx)]
+            c["mfb50_deg_atdc_stderr_fit"] = float(np.sqrt(max(g @ sub @ g, 0.0)))
+        if cov_w is not None:
+            for p in ("form_factor", "duration_deg", "cf_heat"):
+                nm = f"{p}_{k}" if f"{p}_{k}" in names else p
+                j = names.index(nm)
+                c[f"{p}_stderr_wheel"] = float(np.sqrt(max(cov_w[j, j], 0.0)))
+            if None not in idx:
+                subw = cov_w[np.ix_(idx, idx)]
+                c["mfb50_deg_atdc_stderr_wheel"] = float(np.sqrt(max(g @ subw @ g, 0.0)))
+        parts = [c.get("mfb50_deg_atdc_stderr_fit", 0.0), c.get("mfb50_deg_atdc_stderr_wheel", 0.0)]
+        c["mfb50_deg_atdc_stderr"] = float(np.hypot(*parts))
+        if uw:
+            c["wheel_orders_unidentified"] = list(uw)
+            c["wheel_limited"] = bool(parts[1] > parts[0])
+
+
 def _fit_warm(residual_sweep, residual, jac_sweep, x0, lo, hi, names, jacobian, o: SpeedFitOptions, count,
-              sm: SpeedModel, unpack) -> FitResult:
+              sm: SpeedModel, unpack, x_scale=None) -> FitResult:
     """Warm start from a previous Jacobian. First LM with Broyden updates on one-sweep
     residuals (the periodic IVC iteration advances with the parameters: one cycle per
     cylinder and step from the predicted IVC state, instead of a converged periodic run
@@ -371,7 +495,7 @@ def _fit_warm(residual_sweep, residual, jac_sweep, x0, lo, hi, names, jacobian, 
     satisfies the stationarity condition of a cold fit, with the full periodic model."""
     t0 = time.perf_counter()
     x, J = np.asarray(x0, dtype=float), np.asarray(jacobian, dtype=float)
-    scale = np.abs(x)
+    scale = np.abs(x) if x_scale is None else np.asarray(x_scale, dtype=float)
     nfev = njev = iterations = 0
     history: list[dict] = []
     last_jac_x = []

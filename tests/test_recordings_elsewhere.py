@@ -1,0 +1,172 @@
+"""Issue 15 (recordings it did not make): short phases, no motored phase, a normal wheel.
+
+Each test reproduces one of the failures listed in the issue on our own bench (the foreign
+bench is the judge in ``make foreign-eval``, never a fixture here)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from monitor.analysis import (FIRED_UNLEARNED_ORDERS, MIN_BLOCK_CYCLES, NothingIdentifiable, analyze_recording,
+                              inputs_from_op, learn_wheel_errors, segment_events)
+from monitor.bench.output import write_recording
+from monitor.bench.runner import VirtualBench, run_session
+from monitor.bench.session import standard_session
+from monitor.engine.config import load_engine
+from monitor.engine.cylinder import CycleInputs, CycleModel
+from monitor.signal.chain import SignalChain, SignalOptions
+from monitor.signal.sync import WheelLayout
+
+WHEEL = {"tooth_error_deg": 0.03, "runout": 7e-4}  # a normal production wheel: 0.03 deg rms, 0.04 deg run-out
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_engine()
+
+
+@pytest.fixture(scope="module")
+def short_cranking_events(cfg):
+    """Cranking 4 cycles (about 2 s at 250 rpm), then fired; no motored phase; a normal wheel."""
+    spec = standard_session(fired=[(3000.0, 1.0e5)], seconds=2.5, cranking_rpm=250.0, cranking_cycles=4)
+    return list(run_session(cfg, spec, WHEEL, seed=11))
+
+
+def _segments(cfg, events):
+    return segment_events(cfg, events, SignalOptions(pitch_learning="off"))[0]
+
+
+def test_a_short_cranking_phase_is_one_short_block_of_its_own(cfg, short_cranking_events):
+    # before: blocks ran across the operating-point change, the cranking phase had 0 blocks
+    # and its cycles were averaged into a block labelled fired
+    segs = _segments(cfg, short_cranking_events)
+    crank = [s for s in segs if s.mode == "cranking"]
+    assert crank and crank[0].blocks, [(s.mode, len(s.blocks)) for s in segs]
+    assert MIN_BLOCK_CYCLES <= crank[0].blocks[0].cycles_used < 20
+    assert all(b.mean_speed_rpm < 500 for b in crank[0].blocks)
+    fired = [s for s in segs if s.mode == "fired"]
+    assert all(b.mean_speed_rpm > 500 for s in fired for b in s.blocks)
+
+
+def test_compression_ratio_from_four_cranking_cycles(cfg, short_cranking_events, tmp_path):
+    path = tmp_path / "short.mcap"
+    write_recording(path, short_cranking_events)
+    res = analyze_recording(path)
+    assert res.cranking is not None, res.segments
+    assert res.cranking["cycles"] >= MIN_BLOCK_CYCLES
+    # the bench's truth model is ours: the compression ratio must come back closely
+    assert res.compression_ratio == pytest.approx(cfg.engine.compression_ratio, rel=5e-3)
+
+
+def test_chain_flush_closes_a_short_block_and_drops_fewer_than_the_minimum(cfg, short_cranking_events):
+    chain = SignalChain(cfg, SignalOptions(pitch_learning="off"))
+    from monitor.signal.types import EdgeBatch
+
+    batches = [e for e in short_cranking_events if isinstance(e, EdgeBatch)]
+    for b in batches[:40]:
+        chain.feed(b)
+    n = chain.pending_cycles
+    assert 0 < n < 20
+    if n >= 2:
+        assert chain.flush(min_cycles=n + 1) == []
+        assert chain.stats.discarded_cycles == n and chain.pending_cycles == 0
+    with pytest.raises(Exception, match="min_cycles"):
+        chain.flush(min_cycles=0)
+
+
+def test_nothing_identifiable_is_an_error_that_says_why(cfg, tmp_path):
+    # before: `monitor identify` printed an empty result and exited 0
+    spec = standard_session(fired=[], cranking_rpm=250.0, cranking_cycles=2)
+    path = tmp_path / "nothing.mcap"
+    write_recording(path, run_session(cfg, spec, {}, seed=1))
+    with pytest.raises(NothingIdentifiable, match="nothing identifiable"):
+        analyze_recording(path)
+    from monitor.cli import main
+
+    assert main(["identify", str(path), "--json"]) == 1
+
+
+def test_top_level_result_is_the_steady_segment_with_mfb_angles(cfg, short_cranking_events, tmp_path):
+    from monitor.commands.identify import summary_json
+
+    path = tmp_path / "short.mcap"
+    write_recording(path, short_cranking_events)
+    d = summary_json(analyze_recording(path))
+    fired = d["segments_fired"]
+    i = d["steady_segment"]
+    assert fired[i]["cycles_identified"] == max(f["cycles_identified"] for f in fired)
+    assert d["cylinders"] == fired[i]["speed"]["cylinders"]
+    for c in d["cylinders"]:
+        assert c["mfb10_deg_atdc"] < c["mfb50_deg_atdc"] < c["mfb90_deg_atdc"]
+        assert c["burn_10_90_deg"] == pytest.approx(c["mfb90_deg_atdc"] - c["mfb10_deg_atdc"])
+    assert fired[i]["start_of_combustion"]["ignition_delay_deg"] == cfg.model.ignition_delay_deg
+    assert fired[i]["load_torque"]["model"] == "balanced"
+
+
+def test_wheel_learned_while_firing_without_a_motored_phase(cfg, short_cranking_events):
+    # before: "no steady motored phase", the wheel stayed uncorrected (residual 1.8 rad/s
+    # on the foreign bench)
+    segs = _segments(cfg, short_cranking_events)
+    est, info = learn_wheel_errors(cfg, short_cranking_events, segs, cfg.engine.compression_ratio)
+    assert info["learned"] and info["phase"] == "fired", info
+    assert info["orders_not_learned"] == list(FIRED_UNLEARNED_ORDERS)
+    bench = VirtualBench(cfg, standard_session(fired=[(3000.0, 1.0e5)], seconds=2.5, cranking_cycles=4), WHEEL, 11)
+    lay = WheelLayout.from_config(cfg)
+    true = bench.wheel.relative_tooth_error_deg(lay)
+    th = np.radians(lay.tooth_angle_deg)
+
+    def without(x, orders):
+        A = np.vstack([np.ones_like(th)] + [f(q * th) for q in orders for f in (np.cos, np.sin)]).T
+        return x - A @ np.linalg.lstsq(A, x, rcond=None)[0]
+
+    diff = without(np.asarray(est.tooth_error_deg) - true, FIRED_UNLEARNED_ORDERS)
+    rms_true = float(np.sqrt(np.mean(without(true, ()) ** 2)))
+    # the learnable part of the wheel comes back to a small fraction of the wheel's own size
+    assert float(np.sqrt(np.mean(diff**2))) < 0.15 * rms_true
+
+
+def test_unlearned_wheel_orders_widen_the_mfb50_uncertainty(cfg, short_cranking_events):
+    from monitor.analysis import block_average, identification_block
+    from monitor.identify.measurement import MeasurementOperator
+    from monitor.identify.speed import SpeedFitOptions, fit_speed
+
+    segs = _segments(cfg, short_cranking_events)
+    s = max([s for s in segs if s.mode == "fired" and s.blocks], key=lambda s: len(s.blocks))
+    om, lam, _ = block_average([identification_block(cfg, b)[0] for b in s.blocks])
+    kw = dict(measurement=MeasurementOperator(cfg, lam))
+    a = fit_speed(cfg, om, inputs_from_op(s.op), **kw)
+    b = fit_speed(cfg, om, inputs_from_op(s.op), options=SpeedFitOptions(unlearned_wheel_orders=(2, 4)), **kw)
+    for ca, cb in zip(a.cylinders, b.cylinders):
+        assert cb["mfb50_deg_atdc"] == pytest.approx(ca["mfb50_deg_atdc"])  # the same fit
+        assert cb["mfb50_deg_atdc_stderr"] > ca["mfb50_deg_atdc_stderr"]
+        assert cb["mfb50_deg_atdc_stderr_wheel"] > 0 and cb["wheel_orders_unidentified"] == [2, 4]
+        assert "wheel_limited" not in ca
+
+
+def test_wheel_orders_fitted_with_the_combustion(cfg, short_cranking_events):
+    from monitor.analysis import block_average, identification_block
+    from monitor.identify.measurement import MeasurementOperator
+    from monitor.identify.speed import SpeedFitOptions, fit_speed
+
+    segs = _segments(cfg, short_cranking_events)
+    s = max([s for s in segs if s.mode == "fired" and s.blocks], key=lambda s: len(s.blocks))
+    om, lam, _ = block_average([identification_block(cfg, b)[0] for b in s.blocks])
+    # a known order-2 error of 2e-3 relative put on the trace is found by the fit
+    phi = np.radians(np.arange(720.0))
+    om2 = om * (1 + 2e-3 * np.cos(2 * phi))
+    f = fit_speed(cfg, om2, inputs_from_op(s.op), measurement=MeasurementOperator(cfg, lam),
+                  options=SpeedFitOptions(wheel_orders=(2,)))
+    w = f.wheel[0]
+    assert w["order"] == 2
+    assert w["cos_rel"] == pytest.approx(2e-3, abs=5 * w["cos_rel_stderr"] + 2e-4)
+
+
+def test_combustion_efficiency_burns_less_of_the_charge(cfg):
+    m = CycleModel(cfg)
+    full = m.run(CycleInputs(speed_rpm=3000.0))
+    part = m.run(CycleInputs(speed_rpm=3000.0, combustion_efficiency=0.9))
+    assert part.imep_gross_pa < 0.95 * full.imep_gross_pa
+    assert part.mass_burned_kg.max() == pytest.approx(0.9 * full.mass_burned_kg.max(), rel=0.03)
+    assert part.mfb50_deg_atdc == pytest.approx(full.mfb50_deg_atdc, abs=0.5)  # the Wiebe law's shape is kept
+    with pytest.raises(ValueError, match="combustion_efficiency"):
+        m.run(CycleInputs(speed_rpm=3000.0, combustion_efficiency=1.2))
