@@ -28,17 +28,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bitrate", type=int, default=None, help="bus bitrate (ignored by socketcan: set it with ip link)")
     p.add_argument("--engine", metavar="FILE.toml", default=None, help="engine description (default: the reference engine)")
     p.add_argument("--record", metavar="FILE.mcap", default=None, help="record the received frames")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
-    p.add_argument("--idle-timeout", type=float, default=None, metavar="S", help="stop after S seconds without frames")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --record file (refused otherwise)")
+    from monitor.cli import number
+
+    secs = number(0.0, 1e7, low_open=True, unit="s")
+    p.add_argument("--duration", type=secs, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--idle-timeout", type=secs, default=None, metavar="S", help="stop after S seconds without frames")
     op = p.add_argument_group("operating point (a live bus carries none)")
     op.add_argument("--mode", choices=("fired", "motored", "cranking"), default=None)
-    op.add_argument("--speed-rpm", type=float, default=None)
-    op.add_argument("--ignition-deg-btdc", type=float, default=None)
-    op.add_argument("--lambda", dest="lambda_", type=float, default=None)
-    op.add_argument("--intake-pressure-pa", type=float, default=None)
-    op.add_argument("--intake-temperature-k", type=float, default=None)
-    op.add_argument("--load-torque-nm", type=float, default=None)
-    p.add_argument("--cranking-max-rpm", type=float, default=600.0,
+    op.add_argument("--speed-rpm", type=number(0.0, 1e5, low_open=True, unit="rpm"), default=None)
+    op.add_argument("--ignition-deg-btdc", type=number(-90.0, 90.0, unit="deg"), default=None)
+    op.add_argument("--lambda", dest="lambda_", type=number(0.0, 10.0, low_open=True), default=None)
+    op.add_argument("--intake-pressure-pa", type=number(0.0, 1e7, low_open=True, unit="Pa"), default=None)
+    op.add_argument("--intake-temperature-k", type=number(0.0, 2000.0, low_open=True, unit="K"), default=None)
+    op.add_argument("--load-torque-nm", type=number(), default=None)
+    p.add_argument("--cranking-max-rpm", type=number(0.0, 1e5, low_open=True, unit="rpm"), default=600.0,
                    help="without --mode: blocks slower than this are cranking (600)")
     add_node_arguments(p)
     add_output_arguments(p)
@@ -87,13 +91,14 @@ class Recorder:
         self.writer.close()
 
 
-def run_session(source, node, *, duration_s: float | None = None, idle_timeout_s: float | None = None) -> bool:
-    """Feed the source's events to the node until it ends; returns True if interrupted (Ctrl-C)."""
+def run_session(source, node, *, duration_s: float | None = None, idle_timeout_s: float | None = None):
+    """Feed the source's events to the node until it ends; returns False, or the
+    KeyboardInterrupt (true) that ended it: Ctrl-C, or SIGTERM / SIGHUP via monitor.cli."""
     try:
         for ev in source.events(duration_s=duration_s, idle_timeout_s=idle_timeout_s):
             node.process(ev)
-    except KeyboardInterrupt:
-        return True
+    except KeyboardInterrupt as exc:
+        return exc
     return False
 
 
@@ -103,6 +108,10 @@ def run(args: argparse.Namespace) -> int:
     from monitor.node import Node
 
     cfg = load_engine(args.engine)
+    if args.record:
+        from monitor.cli import check_output_file
+
+        check_output_file(args.record, "--record", overwrite=bool(args.overwrite), overwrite_flag="--overwrite")
     op = operating_point_from_args(args)
     opts = node_options(args, "merge", cranking_max_rpm=float(args.cranking_max_rpm))
     sink = build_sink(args)
@@ -131,10 +140,14 @@ def run(args: argparse.Namespace) -> int:
         rec.close()  # first: the recording is complete even if closing the node is interrupted
         print(f"monitor live: recorded {rec.frames} frames to {args.record}"
               + (f" (stopped early: {rec.error})" if rec.error else ""), file=sys.stderr)
+    from monitor.cli import interrupt_exit_code, interrupt_name
+
     summary = node.close(drain=not interrupted, summary_extra={
-        "interface": args.interface, "channel": str(args.channel), "interrupted": interrupted,
+        "interface": args.interface, "channel": str(args.channel), "interrupted": bool(interrupted),
+        "interrupted_by": interrupt_name(interrupted) if interrupted else None,
         "session_wall_s": time.monotonic() - t0, "source": {k: getattr(source.stats, k) for k in vars(source.stats)},
         "recorded_frames": rec.frames if rec else None})
     report(node, summary)
     write_summary_json(args.summary_json, summary)
-    return 0
+    # Ctrl-C is how an operator ends a live session: a normal end (0); SIGTERM / SIGHUP: 143 / 129
+    return interrupt_exit_code(interrupted) if interrupted and getattr(interrupted, "signum", None) else 0

@@ -63,12 +63,19 @@ def build_sink(args: argparse.Namespace):
         raise ValueError("--headless needs --log DIR (where the headless log goes)")
     if args.headless and (args.viewer or args.save or args.connect):
         raise ValueError("--headless excludes --viewer, --save and --connect")
+    from monitor.cli import check_output_file
+
+    if args.save:
+        check_output_file(args.save, "--save")  # before the work: a bad path fails now, not at the end
+    if getattr(args, "summary_json", None):
+        check_output_file(args.summary_json, "--summary-json")
     sinks = []
     if args.log:
         from monitor.sinks.headless import HeadlessLog
 
         sinks.append(HeadlessLog(args.log, if_exists="overwrite" if args.overwrite_log else "error",
-                                 speed_trace=args.speed_trace, print_summary=False))
+                                 speed_trace=args.speed_trace, print_summary=False,
+                                 exists_hint="give --overwrite-log to replace it, or another --log directory"))
     if args.viewer or args.save or args.connect:
         from monitor.sinks.rerun_sink import RerunSink
 
@@ -200,7 +207,10 @@ class ProgressBar:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", help="MCAP recording (profile crank-monitor/1)")
     p.add_argument("--realtime", action="store_true", help="pace the replay at bench time")
-    p.add_argument("--speed", type=float, default=1.0, metavar="X", help="with --realtime: X times real time")
+    from monitor.cli import number
+
+    p.add_argument("--speed", type=number(0.0, 1e6, low_open=True), default=1.0, metavar="X",
+                   help="with --realtime: X times real time")
     p.add_argument("--overflow", choices=("wait", "merge"), default=None,
                    help="when the worker falls behind: wait (default without --realtime) or merge/skip blocks "
                         "(default with --realtime, as live)")
@@ -226,7 +236,9 @@ def run(args: argparse.Namespace) -> int:
         ft = p.fraction_time
         bar.update(ft if ft is not None else p.fraction_file, n)
 
-    interrupted = False
+    # Ctrl-C, SIGTERM and SIGHUP (monitor.cli turns those into a KeyboardInterrupt) end the
+    # replay the same way: queued blocks skipped, the log finished (summary, Parquet)
+    interrupted: KeyboardInterrupt | None = None
     try:
         node.open()
         for i, ev in enumerate(player):
@@ -234,18 +246,22 @@ def run(args: argparse.Namespace) -> int:
             if i % 32 == 0:
                 progress(node)
         progress(node)
-    except KeyboardInterrupt:
-        interrupted = True
+    except KeyboardInterrupt as exc:
+        interrupted = exc
         player.stop()
     except BaseException:
         bar.close()
         node.close(drain=False)
         raise
     bar.close()
-    summary = node.close(drain=not interrupted, summary_extra={"recording": str(args.recording),
-                                                               "interrupted": interrupted})
-    if interrupted:
-        print("replay interrupted: queued blocks were skipped", file=sys.stderr)
+    from monitor.cli import interrupt_exit_code, interrupt_name
+
+    extra = {"recording": str(args.recording), "interrupted": interrupted is not None}
+    if interrupted is not None:
+        extra["interrupted_by"] = interrupt_name(interrupted)
+    summary = node.close(drain=interrupted is None, summary_extra=extra)
+    if interrupted is not None:
+        print(f"replay interrupted ({interrupt_name(interrupted)}): queued blocks were skipped", file=sys.stderr)
     report(node, summary)
     write_summary_json(args.summary_json, summary)
-    return 130 if interrupted else 0
+    return interrupt_exit_code(interrupted) if interrupted is not None else 0

@@ -379,11 +379,14 @@ class HeadlessLog(Sink):
         checked at ``open()``).
     print_summary:
         print the summary text to ``stream`` (default ``sys.stdout``) at close.
+    exists_hint:
+        what the refusal of an existing log tells the user to do (default: the ``if_exists``
+        values; a command line passes its flags, e.g. ``give --overwrite-log ...``).
     """
 
     def __init__(self, directory: str | os.PathLike, *, if_exists: str = "error", fsync: bool = True,
                  full_json: bool = True, speed_trace: bool = False, parquet: bool = True,
-                 print_summary: bool = True, stream: IO[str] | None = None):
+                 print_summary: bool = True, stream: IO[str] | None = None, exists_hint: str | None = None):
         super().__init__()
         if if_exists not in ("error", "overwrite", "append"):
             raise HeadlessLogError(f"if_exists must be 'error', 'overwrite' or 'append', got {if_exists!r}")
@@ -395,6 +398,7 @@ class HeadlessLog(Sink):
         self.parquet = bool(parquet)
         self.print_summary = bool(print_summary)
         self.stream = stream
+        self.exists_hint = exists_hint or "pass if_exists='overwrite' or 'append', or use another directory"
         self._fds: dict[str, int] = {}
         self.blocks_written = 0
         self.diagnoses_written = 0
@@ -414,8 +418,7 @@ class HeadlessLog(Sink):
         present = [n for n in _LOG_FILES if (d / n).exists()]
         if present:
             if self.if_exists == "error":
-                raise HeadlessLogError(f"{d} already holds a log ({', '.join(present)}); "
-                                       f"pass if_exists='overwrite' or 'append', or use another directory")
+                raise HeadlessLogError(f"{d} already holds a log ({', '.join(present)}); {self.exists_hint}")
             if self.if_exists == "overwrite":
                 for n in present:
                     (d / n).unlink()

@@ -1,0 +1,101 @@
+"""Issue 19, item 7: SIGTERM and SIGHUP during ``replay --headless --log D`` finish the log
+(summary and Parquet) as SIGINT does; exit 143 / 129 / 130.
+
+The replay runs in a subprocess, paced (``--realtime --speed 0.5``, about 44 s for the
+shipped 22 s recording) so that it is still running when the first block is logged; the
+signal goes once ``blocks.jsonl`` holds a row (polled, bounded at 120 s), so nothing
+depends on timing."""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RECORDING = ROOT / "recordings" / "m202_2000rpm_part.mcap"
+
+
+def _default_signals() -> None:
+    # a test run started in the background or under nohup may hand SIGINT / SIGHUP down as
+    # ignored; the command (rightly) keeps an ignored signal ignored, so restore the defaults
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_DFL)
+
+
+def _wait_for(pred, proc, timeout_s=120.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if pred():
+            return True
+        if proc.poll() is not None:
+            return False
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129), (signal.SIGINT, 130)])
+def test_signal_during_headless_replay_finishes_the_log(tmp_path, sig, code):
+    log = tmp_path / "log"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cli = "import sys; from monitor.cli import main; sys.exit(main())"
+    proc = subprocess.Popen([sys.executable, "-c", cli, "replay", str(RECORDING), "--realtime", "--speed", "0.5",
+                             "--cycles-per-block", "2", "--headless", "--log", str(log), "--no-progress",
+                             "--diagnose-every", "0"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_signals)
+    try:
+        rows = log / "blocks.jsonl"
+        has_rows = _wait_for(lambda: rows.exists() and rows.stat().st_size > 0, proc)
+        if not has_rows:
+            out, err = proc.communicate(timeout=60)
+            pytest.fail(f"the replay logged no block before it ended (rc {proc.returncode}): {err[-2000:]}")
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == code, err[-2000:]
+    assert "Traceback" not in err
+    assert f"interrupted ({signal.Signals(sig).name})" in err
+    for name in ("summary.json", "summary.txt", "blocks.parquet", "summary.parquet"):
+        assert (log / name).exists(), name
+    run = json.loads((log / "summary.json").read_text())["run"]
+    assert run["interrupted"] is True and run["interrupted_by"] == signal.Signals(sig).name
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(log / "blocks.parquet").num_rows >= 1
+
+
+def test_ignored_sighup_stays_ignored():
+    """``nohup monitor ...``: a SIGHUP inherited as ignored is not turned into a shutdown."""
+    from monitor.cli import shutdown_signals
+
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with shutdown_signals():
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) not in (signal.SIG_IGN, signal.SIG_DFL)
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, old)
+
+
+def test_sigterm_in_process_becomes_an_interrupt_once():
+    from monitor.cli import Interrupted, interrupt_exit_code, shutdown_signals
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(Interrupted) as ei:
+        with shutdown_signals():
+            signal.raise_signal(signal.SIGTERM)
+            for _ in range(1000):  # the handler runs between bytecodes
+                time.sleep(0.001)
+    assert interrupt_exit_code(ei.value) == 143
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert interrupt_exit_code(KeyboardInterrupt()) == 130
