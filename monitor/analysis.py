@@ -363,24 +363,24 @@ def learn_wheel_errors(cfg: EngineConfig, events, segs: list[Segment], compressi
     0.01 deg rms tooth error keeps about 6e-5 relative speed error at order 2 alone, as
     large as the combustion signature, so dropping those orders hurts more than the
     model error it avoids."""
-    ref = {}
-    for i, s in enumerate(segs):
-        # motored phases only: the cranking ripple (+-19 %) is dominated by the compression
-        # torque, whose model error would be learned as wheel error (measured: 0.17 deg rms
-        # of spurious tooth error on a bench recording with a perfect wheel)
-        if s.mode == "motored" and s.blocks:
-            rip = _ripple_for(cfg, s, compression_ratio)
-            if rip is not None:
-                ref[i] = rip
+    def references(mode: str, ripple) -> dict:
+        out = {}
+        for i, s in enumerate(segs):
+            if s.mode == mode and s.blocks:
+                rip = ripple(cfg, s, compression_ratio)
+                if rip is not None:
+                    out[i] = rip
+        return out
+
+    # motored phases first: the cranking ripple (+-19 %) is dominated by the compression
+    # torque, whose model error would be learned as wheel error (measured: 0.17 deg rms
+    # of spurious tooth error on a bench recording with a perfect wheel)
+    ref = references("motored", _ripple_for)
     phase = "motored"
     if not ref and fired:
         # no motored phase: learn while firing, the nominal model's ripple removed and the
         # engine's low even orders left out (production ECUs learn while firing too)
-        for i, s in enumerate(segs):
-            if s.mode == "fired" and s.blocks:
-                rip = _fired_ripple_for(cfg, s, compression_ratio)
-                if rip is not None:
-                    ref[i] = rip
+        ref = references("fired", _fired_ripple_for)
         phase = "fired"
         engine_orders = tuple(sorted(set(engine_orders) | set(FIRED_UNLEARNED_ORDERS)))
     if not ref:
