@@ -405,6 +405,37 @@ class NothingIdentifiable(ValueError):
     """The recording is valid but holds nothing that can be identified (the message says why)."""
 
 
+#: chain counters that mean data was lost, skipped or repaired
+_CHAIN_DAMAGE = ("lost_edges", "lost_events", "duplicates", "conflicts", "stale", "counter_restarts",
+                 "sync_losses", "bad_cycles", "discarded_cycles", "invalid", "bad_cam_values")
+
+
+def data_quality(rec, chain: SignalChain) -> dict:
+    """What a command's result must say about its input: the reader's problems (lost or
+    corrupt chunks, truncation, skipped messages, a defaulted engine configuration) and the
+    signal chain's repairs (lost edges, sync losses, dropped cycles), with a dead or stuck
+    sensor named. ``findings`` is a list of one-line texts, empty for a clean recording."""
+    st = chain.stats
+    counters = {k: int(getattr(st, k)) for k in _CHAIN_DAMAGE}
+    findings = [f"{p.severity} {p.kind}: {p.message}" for p in rec.problems]
+    if rec.truncated:
+        findings.append("the recording is truncated (cut off without its summary)")
+    if getattr(rec, "skipped_messages", 0):
+        findings.append(f"{rec.skipped_messages} messages could not be read and were skipped")
+    if not rec.engine_from_recording:
+        findings.append("no /engine/config in the recording: the default engine was used")
+    for k, v in counters.items():
+        if v:
+            findings.append(f"signal chain: {v} {k.replace('_', ' ')}")
+    if st.edges_in == 0:
+        findings.append("dead sensor: the recording holds no crank edges (/crank/edges or /can/frames)")
+    elif st.cycles == 0:
+        findings.append(f"no complete cycle from {st.edges_in} edges: a stuck timer, a sensor that never "
+                        f"synchronised (sync acquisitions {st.sync_acquisitions}) or too short a recording")
+    return {"findings": findings, "chain": counters, "edges": int(st.edges_in), "cycles": int(st.cycles),
+            "engine_from_recording": bool(rec.engine_from_recording), "truncated": bool(rec.truncated)}
+
+
 def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: bool = True,
                       fit_blocks: bool = False, progress=None, cycles_per_block: int = 20) -> AnalysisResult:
     """Identify compression ratio (from cranking) and per-cylinder combustion parameters.
@@ -426,6 +457,8 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
     problems = [f"{p.kind}: {p.message}" if hasattr(p, "kind") else str(p) for p in rec.problems]
     sig = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
     segs, chain = segment_events(cfg, rec.events, sig)
+    quality = data_quality(rec, chain)
+    problems = problems + [f for f in quality["findings"] if f not in problems and not f.startswith(("error ", "warning ", "info "))]
     if progress:
         progress("signal chain", 0.2)
     # -- compression ratio from cranking ---------------------------------------------------
@@ -501,7 +534,8 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
         raise NothingIdentifiable(
             f"{path}: nothing identifiable: no cranking phase and no steady fired phase with at least one block of "
             f">= {MIN_BLOCK_CYCLES} cycles ({why or 'no complete cycle'}; chain: {chain.stats.cycles} cycles, "
-            f"{chain.stats.discarded_cycles} in phases too short)")
+            f"{chain.stats.discarded_cycles} in phases too short)"
+            + (f"; {'; '.join(quality['findings'])}" if quality["findings"] else ""))
     seg_info = [{"mode": s.mode, "blocks": len(s.blocks), "transient_blocks": s.transient_blocks,
                  "cycles": int(sum(b.cycles_used for b in s.blocks)),
                  "speed_rpm": s.op.speed_rpm, "pressure_cycles": len(s.pressure)} for s in segs]

@@ -170,3 +170,49 @@ def test_combustion_efficiency_burns_less_of_the_charge(cfg):
     assert part.mfb50_deg_atdc == pytest.approx(full.mfb50_deg_atdc, abs=0.5)  # the Wiebe law's shape is kept
     with pytest.raises(ValueError, match="combustion_efficiency"):
         m.run(CycleInputs(speed_rpm=3000.0, combustion_efficiency=1.2))
+
+
+# ---- issue 19 items 3, 5, 10 on the analysis side: damage and dead sensors are reported
+
+def test_dead_sensor_is_named_and_exits_1(cfg, short_cranking_events, tmp_path, capsys):
+    from monitor.cli import main
+    from monitor.signal.types import EdgeBatch
+
+    path = tmp_path / "dead.mcap"
+    write_recording(path, [e for e in short_cranking_events if not isinstance(e, EdgeBatch)])
+    with pytest.raises(NothingIdentifiable, match="dead sensor"):
+        analyze_recording(path)
+    assert main(["identify", str(path)]) == 1
+    assert "dead sensor" in capsys.readouterr().err
+    assert main(["diagnose", str(path), "--json"]) == 1
+
+
+def test_identify_source_pressure_without_pressure_exits_1(short_cranking_events, tmp_path):
+    from monitor.cli import main
+
+    path = tmp_path / "short.mcap"
+    write_recording(path, short_cranking_events)
+    with pytest.raises(NothingIdentifiable, match="no fired phase has cylinder pressure"):
+        analyze_recording(path, source="pressure")
+    assert main(["identify", str(path), "--source", "pressure"]) == 1
+
+
+def test_lost_edges_are_reported_in_the_result(cfg, short_cranking_events, tmp_path):
+    from dataclasses import replace as dc_replace
+
+    from monitor.commands.identify import summary_json
+    from monitor.signal.types import EdgeBatch
+
+    # drop 30 edges from one fired batch: the chain resynchronises, the result must say so
+    evs, cut = [], False
+    for e in short_cranking_events:
+        if isinstance(e, EdgeBatch) and not cut and e.log_time_ns > 3.5e9 and len(e) > 40:
+            e = dc_replace(e, ticks=e.ticks[30:], counter=(e.counter + 30) % 65536,
+                           cam=None if e.cam is None else e.cam[30:])
+            cut = True
+        evs.append(e)
+    assert cut
+    path = tmp_path / "lost.mcap"
+    write_recording(path, evs)
+    d = summary_json(analyze_recording(path))
+    assert any("lost edges" in p for p in d["problems"]), d["problems"]

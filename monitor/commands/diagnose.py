@@ -19,18 +19,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from monitor.diagnose.run import diagnose_recording, public_json
 
-    res = diagnose_recording(args.recording, cycles_per_block=args.cycles_per_block, plots_dir=args.plots,
-                             wheel_mode=args.wheel_mode)
+    from monitor.analysis import NothingIdentifiable
+
+    try:
+        res = diagnose_recording(args.recording, cycles_per_block=args.cycles_per_block, plots_dir=args.plots,
+                                 wheel_mode=args.wheel_mode)
+    except NothingIdentifiable as exc:
+        print(f"monitor diagnose: {exc}", file=sys.stderr)
+        return 1
     out = public_json(res)
+    for f in out["data_quality"]["findings"]:
+        print(f"monitor diagnose: data: {f}", file=sys.stderr)
     if args.json:
         keep = {"findings": out["findings"], "verdict": out["verdict"]}
         keep.update({k: out[k] for k in ("noise_rad_s", "residual_rms_base_rad_s", "base_parameters", "wheel",
-                                         "wall_time_s", "plots", "pressure_channel") if out.get(k) is not None})
+                                         "wall_time_s", "plots", "pressure_channel", "data_quality")
+                     if out.get(k) is not None})
         json.dump(keep, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
         return 0
     print(f"recording  {out['recording']}")
     print(f"verdict    {out['verdict']}")
+    dq = out["data_quality"]["findings"]
+    print(f"data       {'; '.join(dq) if dq else 'clean (no lost, skipped or repaired data)'}")
     print(f"noise      {out['noise_rad_s']:.2e} rad/s per point (half trace); base residual "
           f"{out['residual_rms_base_rad_s']:.2e} rad/s rms")
     pc = out.get("pressure_channel")

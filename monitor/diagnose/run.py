@@ -8,11 +8,14 @@ from pathlib import Path
 from ..analysis import segment_events
 
 
-def _pick_fired(segs):
+def _pick_fired(segs, quality: dict | None = None):
+    from ..analysis import NothingIdentifiable
+
     fired = [s for s in segs if s.mode == "fired" and len(s.blocks) >= 2]
     if not fired:
-        raise ValueError("the recording has no fired phase with at least two averaged blocks "
-                         "(diagnosis needs independent halves)")
+        extra = "; ".join((quality or {}).get("findings", []))
+        raise NothingIdentifiable("the recording has no fired phase with at least two averaged blocks "
+                                  "(diagnosis needs independent halves)" + (f"; {extra}" if extra else ""))
     return max(fired, key=lambda s: sum(b.cycles_used for b in s.blocks))
 
 
@@ -28,7 +31,10 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     rec = read_recording(path)
     cfg = rec.engine
     opts = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
-    segs, _ = segment_events(cfg, rec.events, opts)
+    segs, chain0 = segment_events(cfg, rec.events, opts)
+    from ..analysis import data_quality
+
+    quality = data_quality(rec, chain0)
     wheel = {"mode": wheel_mode}
     cr = None
     est = segs_raw = None
@@ -51,7 +57,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
                 segs_raw, segs = segs, segs3
             else:  # the corrected pass split the recording differently: use neither
                 wheel.update(learned=False, reason="the wheel-corrected pass found other segments")
-    fired = _pick_fired(segs)
+    fired = _pick_fired(segs, quality)
     crank = [s for s in segs if s.mode == "cranking" and s.blocks]
     motored = [s for s in segs if s.mode == "motored" and len(s.blocks) >= 2]
     # the learning contamination is modelled from one motored phase: only when the wheel was
@@ -67,6 +73,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     if segs_raw is not None and est is not None:
         learned_wheel_finding(cfg, res, est, segs_raw[segs.index(fired)])
     res["wheel"] = wheel
+    res["data_quality"] = quality
     res["recording"] = str(path)
     res["wall_time_s"] = time.perf_counter() - t0
     if plots_dir is not None:
