@@ -99,8 +99,10 @@ class NodeOptions:
     to the worker. ``overflow``: ``"merge"`` (never wait) or ``"wait"``. ``max_merge_blocks``:
     most chain blocks one queued item may hold. ``default_mode``: mode of blocks without an
     operating point. ``cranking_max_rpm``: without an operating point, blocks slower than this
-    are cranking. ``skip_transitions``: skip the block that straddles an operating-point
-    change. ``max_speed_spread_rel``: skip blocks whose mean speed trends by more than this
+    are cranking. No block straddles an operating-point change: at each one the block in
+    progress is closed with its cycles (``SignalChain.flush``; fewer than
+    ``analysis.MIN_BLOCK_CYCLES`` are dropped and counted in ``cycles_dropped_at_changes``).
+    ``max_speed_spread_rel``: skip blocks whose mean speed trends by more than this
     fraction (first vs last quarter of its cycles, :func:`monitor.analysis.is_steady`: a
     speed ramp; the models assume a periodic steady state, a single misfire is no trend);
     None keeps them. ``learn_wheel``: learn tooth-pitch and run-out errors
@@ -124,7 +126,6 @@ class NodeOptions:
     max_merge_blocks: int = 64
     default_mode: str = "fired"
     cranking_max_rpm: float = 600.0
-    skip_transitions: bool = True
     max_speed_spread_rel: float | None = 0.02
     learn_wheel: bool = True
     learn_wheel_modes: tuple[str, ...] = ("motored",)
@@ -536,7 +537,6 @@ class Node:
         self.tracer: RawSpeedTrace | None = None
         self.op: OperatingPoint | None = None
         self.op_id = 0
-        self._transition = False
         self._uncorrected_warned: int | None = None
         self._last_mode: str | None = None
         self._wheel_slot: tuple | None = None   # (op_id, ripple or exception) from the reference thread
@@ -688,17 +688,23 @@ class Node:
             self._set_engine(default_engine(), announce=False)
             self.event("warning", "no engine configuration before the first edges: the default engine applies")
 
-    def _chain_pending_cycles(self) -> int:
-        st = self.chain.stats
-        return int(st.cycles - st.blocks * self.options.cycles_per_block - st.discarded_cycles)
-
     def _set_op(self, op: OperatingPoint) -> None:
         if self.op is not None and op.to_json() == self.op.to_json() and op.extra == self.op.extra:
             self.counts["operating_points_repeated"] += 1
             return
         self.counts["operating_points"] += 1
-        if self.chain is not None and self._chain_pending_cycles() > 0:
-            self._transition = True
+        if self.chain is not None:
+            # the block in progress belongs to the phase it was measured in: closed with what
+            # it has (a short block from MIN_BLOCK_CYCLES cycles, as monitor identify does),
+            # so no block straddles the change
+            from .analysis import MIN_BLOCK_CYCLES
+
+            pending = self.chain.pending_cycles
+            blocks = self.chain.flush(MIN_BLOCK_CYCLES, int(op.log_time_ns or 0))
+            if pending and not blocks:
+                self.counts["cycles_dropped_at_changes"] += pending
+            for blk in blocks:
+                self._on_block(blk)
         self.op = op
         self.op_id += 1
         if self.chain is not None:
@@ -772,12 +778,6 @@ class Node:
             self._uncorrected_warned = self.op_id
             self.event("warning", "fired blocks without tooth-pitch / run-out correction (no wheel estimate learned "
                        "or loaded): their fits include the wheel errors", item.t_end_ns)
-        if self._transition:
-            self._transition = False
-            if self.options.skip_transitions:
-                self._skip(item, "block straddles an operating point change (cycles of both points averaged)",
-                           "skipped_transition")
-                return
         if self.options.max_speed_spread_rel is not None and not self._steady(blk):
             rpm = np.asarray(blk.cycle_speed_rpm, dtype=float)
             self._skip(item, f"not steady: the mean speed trends by more than "
@@ -1108,7 +1108,7 @@ class Node:
             "blocks_unaccounted": c["blocks"] - accounted,
             "duplicate_results": c["duplicate_results"],
             "merge_operations": self.queue.merges, "skipped_overflow": c["skipped_overflow"],
-            "skipped_transition": c["skipped_transition"], "skipped_unsteady": c["skipped_unsteady"],
+            "cycles_dropped_at_changes": c["cycles_dropped_at_changes"], "skipped_unsteady": c["skipped_unsteady"],
             "skipped_shutdown": c["skipped_shutdown"],
             "queue_capacity": self.queue.capacity, "queue_peak": self.queue.peak, "queue_waits": self.queue.waits,
             "overflow_policy": self.queue.policy,

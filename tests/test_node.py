@@ -425,7 +425,7 @@ def test_overflow_skips_when_nothing_can_be_merged(engine):
     sink = CaptureSink()
     state = {"n": 0}
     node = Node(engine, sink=sink, identifier_factory=lambda *a: SlowIdentifier(delay_s=0.05),
-                options=NodeOptions(cycles_per_block=2, queue_blocks=2, skip_transitions=False),
+                options=NodeOptions(cycles_per_block=2, queue_blocks=2),
                 hooks=NodeHooks(on_block=lambda b, it: state.__setitem__("n", state["n"] + 1)))
     for ev in s.events:
         node.process(ev)
@@ -440,7 +440,10 @@ def test_overflow_skips_when_nothing_can_be_merged(engine):
     assert all("fell behind" in b.warnings[0] for b in skipped)
 
 
-def test_operating_point_change_mid_block_skips_the_transition_block(engine):
+def test_operating_point_change_mid_block_closes_the_block(engine):
+    """A block never straddles an operating-point change: the block in progress is closed
+    with its cycles of the old point (before: it averaged cycles of both points and was
+    skipped as a transition)."""
     from monitor.signal.types import OperatingPoint
 
     s = _flat_session(engine, [Phase("fired", 35, 3000.0), Phase("fired", 35, 3300.0)])
@@ -448,22 +451,23 @@ def test_operating_point_change_mid_block_skips_the_transition_block(engine):
     node = Node(engine, sink=sink, identifier_factory=lambda *a: SlowIdentifier(delay_s=0.0),
                 options=NodeOptions(cycles_per_block=10, overflow="wait"))
     summary = node.run(s.events)
-    sk = [b for b in sink.blocks if b.status == "skipped"]
-    assert summary["skipped_transition"] == 1 and len(sk) == 1 and "straddles" in sk[0].warnings[0]
-    assert 3000 < sk[0].mean_speed_rpm < 3300  # it holds cycles of both points
+    assert "skipped_transition" not in summary
     ok = [b for b in sink.blocks if b.status == "ok"]
+    short = [b for b in ok if b.cycles_used < 10]
+    assert short and all(abs(b.mean_speed_rpm - 3000) < 1 for b in short[:1])  # the rest of the 3000 rpm phase
+    # no ok block mixes the two points: each is at one of them, or was skipped as a ramp
     assert all(abs(b.mean_speed_rpm - 3000) < 1 or abs(b.mean_speed_rpm - 3300) < 1 for b in ok)
     ops = [e for e in sink.events if e[0] == "operating_point"]
     assert len(ops) == 2 and "3300" in ops[1][1]
     assert isinstance(s.events[0], OperatingPoint)
-    # without the second operating point the same block is caught as not steady (speed spread)
+    assert summary["blocks_accounted"] == summary["blocks"]
+    # without the second operating point the block spanning the ramp is caught as not steady
     sink2 = CaptureSink()
     node2 = Node(engine, sink=sink2, identifier_factory=lambda *a: SlowIdentifier(delay_s=0.0),
                  options=NodeOptions(cycles_per_block=10, overflow="wait"))
     summary2 = node2.run([e for e in s.events if not isinstance(e, OperatingPoint)])
     sk2 = [b for b in sink2.blocks if b.status == "skipped"]
-    assert summary2["skipped_unsteady"] == 1 and summary2["skipped_transition"] == 0
-    assert len(sk2) == 1 and sk2[0].block_index == sk[0].block_index and "not steady" in sk2[0].warnings[0]
+    assert summary2["skipped_unsteady"] == 1 and len(sk2) == 1 and "not steady" in sk2[0].warnings[0]
 
 
 def test_block_queue_rules():

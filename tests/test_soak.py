@@ -93,7 +93,7 @@ def test_soak_one_hour_bounded_memory_no_lost_blocks(engine, tmp_path, overflow)
     figures = {"overflow": overflow, "bench_minutes": rss[-1][0], "wall_s": wall, "node_s": node_s,
                "realtime_factor_node": rss[-1][0] * 60 / node_s, "reuse_refused": reasons["refused"], "refused_why": reasons["why"],
                "speed_jump_reseeds": reasons["jump"], "blocks": summary["blocks"], "results": summary["results"],
-               "merge_operations": summary["merge_operations"], "skipped_transition": summary["skipped_transition"],
+               "merge_operations": summary["merge_operations"], "cycles_dropped_at_changes": summary["cycles_dropped_at_changes"],
                "skipped_overflow": summary["skipped_overflow"], "full_fits": summary["full_fits"],
                "reuse_steps": summary["reuse_steps"], "cranking_fits": summary["cranking_fits"],
                "compression_ratio": summary["compression_ratio"], "queue_peak": summary["queue_peak"],
@@ -105,7 +105,7 @@ def test_soak_one_hour_bounded_memory_no_lost_blocks(engine, tmp_path, overflow)
     assert summary["blocks_accounted"] == summary["blocks"] and summary["duplicate_results"] == 0
     assert sorted(node.results_by_index) == list(range(summary["blocks"]))
     assert summary["results"]["failed"] == 0 and summary["worker_deaths"] == 0
-    assert summary["results"]["skipped"] == (summary["skipped_transition"] + summary["skipped_overflow"]
+    assert summary["results"]["skipped"] == (summary["skipped_overflow"]
                                             + summary["skipped_unsteady"] + summary["skipped_shutdown"])
     assert summary["skipped_shutdown"] == 0
     expect = MINUTES * 60 * (3001.7 + 2001.3) / 2 / 120 / 20  # blocks in the fired part

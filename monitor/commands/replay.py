@@ -123,9 +123,9 @@ def report(node, summary: dict, out=None) -> None:
     lat = summary["latency"]
     print(f"engine      {summary['engine']}", file=out)
     print(f"blocks      {summary['blocks']} from the signal chain: {r['ok']} ok, {r['failed']} failed, "
-          f"{r['merged']} merged, {r['skipped']} skipped (overflow {summary['skipped_overflow']}, transition "
-          f"{summary['skipped_transition']}, unsteady {summary['skipped_unsteady']}, shutdown "
-          f"{summary['skipped_shutdown']})", file=out)
+          f"{r['merged']} merged, {r['skipped']} skipped (overflow {summary['skipped_overflow']}, unsteady "
+          f"{summary['skipped_unsteady']}, shutdown {summary['skipped_shutdown']}); "
+          f"{summary['cycles_dropped_at_changes']} cycles dropped at operating-point changes", file=out)
     print(f"fits        {_fmt(summary['full_fits'])} full, {_fmt(summary['reuse_steps'])} Jacobian-reuse steps, "
           f"{_fmt(summary['cranking_fits'])} compression-ratio fits; worker failures {summary['worker_failures']} "
           f"(restarts {summary['worker_restarts']}, deaths {summary['worker_deaths']})", file=out)
