@@ -303,20 +303,16 @@ FIRED_UNLEARNED_ORDERS = (2, 4)
 
 
 def _fired_ripple_for(cfg: EngineConfig, seg: Segment, cr: float) -> np.ndarray | None:
-    """Relative speed ripple the nominal fired model (correlation start values) predicts for
-    a fired segment: the reference removed before learning the wheel while firing."""
+    """Relative speed ripple the nominal fired model predicts for a fired segment at its mean
+    speed (``worker.fired_reference_ripple``): the reference removed before learning the
+    wheel while firing."""
     from .identify.cranking import cycle_mean_speed_rpm
-    from .identify.pressure import fired_start_values
-    from .identify.speed import SpeedModel
+    from .worker import fired_reference_ripple
 
     if not seg.blocks:
         return None
     om, _, _ = seg.mean_omega()
-    c = cfg.replace(engine={"compression_ratio": cr})
-    op = inputs_from_op(seg.op, cycle_mean_speed_rpm(om))
-    m0, d0 = fired_start_values(c, op)
-    sim = SpeedModel(c, op).omega([(m0, d0, 1.0)] * c.engine.cylinders)
-    return sim / sim.mean() - 1.0
+    return fired_reference_ripple(cfg, seg.op, cycle_mean_speed_rpm(om), cr)
 
 
 def filter_engine_orders(cfg: EngineConfig, est, orders=ENGINE_ORDERS):

@@ -109,7 +109,11 @@ class NodeOptions:
     online in the phases of ``learn_wheel_modes`` (motored: the compression ratio of an
     earlier cranking phase is known by then), after removing the ripple the model predicts
     there (:func:`~monitor.worker.wheel_reference_ripple`); the estimate is frozen when the
-    phase ends and corrects every later block. ``speed_trace``: log the raw per-tooth speed to the sinks in batches of
+    phase ends and corrects every later block. ``learn_wheel_fired``: without such a
+    phase before it, the first steady fired phase learns the wheel against the nominal fired
+    model's ripple (:func:`~monitor.worker.fired_reference_ripple`) for
+    ``fired_learn_revolutions`` revolutions; the estimate is applied without the revolution
+    orders ``analysis.FIRED_UNLEARNED_ORDERS`` (as ``monitor identify`` does). ``speed_trace``: log the raw per-tooth speed to the sinks in batches of
     ``speed_trace_batch`` samples. ``identify``: worker options. ``drain_timeout_s``: how long
     :meth:`Node.close` waits for the worker to finish the queue (and for a running diagnosis).
     ``diagnose_every_blocks``: run the diagnosis (:mod:`monitor.diagnose.online`) each time the
@@ -129,6 +133,8 @@ class NodeOptions:
     max_speed_spread_rel: float | None = 0.02
     learn_wheel: bool = True
     learn_wheel_modes: tuple[str, ...] = ("motored",)
+    learn_wheel_fired: bool = True
+    fired_learn_revolutions: int = 100
     speed_trace: bool = False
     speed_trace_batch: int = 4096
     identify: IdentifyOptions = field(default_factory=IdentifyOptions)
@@ -161,6 +167,8 @@ class NodeOptions:
         if self.max_speed_spread_rel is not None and (isinstance(self.max_speed_spread_rel, bool) or not isinstance(
                 self.max_speed_spread_rel, (int, float)) or not 0 < self.max_speed_spread_rel < math.inf):
             bad("max_speed_spread_rel", f"must be None or a number > 0, got {self.max_speed_spread_rel!r}")
+        if not is_int(self.fired_learn_revolutions) or self.fired_learn_revolutions < 1:
+            bad("fired_learn_revolutions", f"must be an integer >= 1, got {self.fired_learn_revolutions!r}")
         if not is_int(self.speed_trace_batch) or self.speed_trace_batch < 1:
             bad("speed_trace_batch", f"must be an integer >= 1, got {self.speed_trace_batch!r}")
         for m in self.learn_wheel_modes:
@@ -544,6 +552,7 @@ class Node:
         self._wheel_lock = threading.Lock()
         self.wheel_phases = 0
         self._wheel_reference_cr: float | None = None  # CR of the model ripple the wheel was learned against
+        self._fired_learning: int | None = None  # op_id of a fired phase the wheel is being learned in
         self._lock = threading.Lock()
         self.summary_table = RunningSummary()
         self.latency = _Latency()
@@ -716,6 +725,10 @@ class Node:
             # learning starts after the first steady block of the phase (the ramp into it is
             # not in the model ripple), with that block's mean speed (as monitor.analysis)
             self._wheel_wanted = self.op_id
+        elif (self.options.learn_wheel and self.options.learn_wheel_fired and op.mode == "fired"
+              and self.chain is not None and self.chain.options.pitch_learning == "gated"
+              and self.chain.stats.revolutions_learned == 0):
+            self._wheel_wanted = self.op_id  # no motored phase so far: learn while firing
 
     def _feed(self, batch: EdgeBatch) -> None:
         self._ensure_chain()
@@ -749,6 +762,9 @@ class Node:
         if self._wheel_wanted == self.op_id and self._steady(blk):
             self._wheel_wanted = None
             self._start_wheel_reference(self.op_id, self.op, float(blk.mean_speed_rpm))
+        if self._fired_learning is not None and \
+                self.chain.stats.revolutions_learned >= self.options.fired_learn_revolutions:
+            self._stop_wheel_learning()
         fit_blk = blk
         if mode == "fired":
             # identification sees the burning cycles only (the diagnosis gets the block as it came)
@@ -815,15 +831,16 @@ class Node:
         replay then learns from the same edges however fast it runs); otherwise in a helper
         thread, and learning starts at the first event after it is done.
         """
-        from .worker import wheel_reference_ripple
+        from .worker import fired_reference_ripple, wheel_reference_ripple
 
         cfg = self.cfg
+        reference = fired_reference_ripple if op is not None and op.mode == "fired" else wheel_reference_ripple
 
         def compute() -> None:
             waited = self._wait_worker_idle(None if self.options.overflow == "wait" else 30.0)
             cr = self.memory.compression_ratio or cfg.engine.compression_ratio
             try:
-                rip = wheel_reference_ripple(cfg, op, speed_rpm, cr)
+                rip = reference(cfg, op, speed_rpm, cr)
                 result = (rip, cr, waited)
             except Exception as exc:  # noqa: BLE001 - reported, learning simply does not start
                 result = exc
@@ -849,12 +866,19 @@ class Node:
                        f"({type(result).__name__}: {result})")
             return
         rip, cr, waited = result
+        fired = self.op is not None and self.op.mode == "fired"
         self.chain.set_reference_ripple(rip)
+        if fired:
+            # the estimate is applied only once learned, without the engine's low even orders
+            self.chain.defer_correction(True)
+            self._fired_learning = op_id
         self.chain.set_learning(True)
         self.wheel_phases += 1
-        self._wheel_reference_cr = float(cr)
-        self.event("info", f"wheel learning on (operating point {op_id}): model ripple at {speed:.0f} rpm, "
-                   f"compression ratio {cr:.3f}" + ("" if waited else " (cranking fits still pending)"))
+        # the diagnosis models the learning contamination of a motored reference only
+        self._wheel_reference_cr = None if fired else float(cr)
+        self.event("info", f"wheel learning on (operating point {op_id}{', while firing' if fired else ''}): "
+                   f"model ripple at {speed:.0f} rpm, compression ratio {cr:.3f}"
+                   + ("" if waited else " (cranking fits still pending)"))
 
     def _stop_wheel_learning(self) -> None:
         ch = self.chain
@@ -862,6 +886,16 @@ class Node:
             return
         ch.set_learning(False)
         ch.set_reference_ripple(None)
+        if self._fired_learning is not None:
+            from .analysis import FIRED_UNLEARNED_ORDERS, filter_engine_orders
+
+            self._fired_learning = None
+            ch.defer_correction(False)
+            est = ch.wheel_estimate()
+            if est.revolutions >= 1:
+                ch.load_wheel_estimate(filter_engine_orders(self.cfg, est, FIRED_UNLEARNED_ORDERS))
+                self.event("info", f"wheel learned while firing ({est.revolutions} revolutions): revolution orders "
+                           f"{list(FIRED_UNLEARNED_ORDERS)} left out (not separable from the engine's ripple)")
         st = ch.stats
         self.event("info", f"wheel learning off: {st.revolutions_learned} revolutions learned; the estimate is "
                    f"{'applied' if st.revolutions_learned >= ch.options.min_learn_revolutions else 'not applied yet'}")
@@ -1131,7 +1165,7 @@ class Node:
             return {"learned": False}
         n = int(self.chain.stats.revolutions_learned)
         out = {"learned": n >= self.chain.options.min_learn_revolutions, "revolutions": n,
-               "phases": self.wheel_phases}
+               "phases": self.wheel_phases, "applied": bool(self.chain.wheel_estimate().applied)}
         if n:
             est = self.chain.wheel_estimate()
             out.update(runout_rel=float(est.runout_rel), runout_phase_deg=float(est.runout_phase_deg),

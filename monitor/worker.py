@@ -227,6 +227,21 @@ def wheel_reference_ripple(cfg: EngineConfig, op: OperatingPoint | None, speed_r
     return sim / sim.mean() - 1.0
 
 
+def fired_reference_ripple(cfg: EngineConfig, op: OperatingPoint | None, speed_rpm: float,
+                           compression_ratio: float) -> np.ndarray:
+    """Relative speed ripple (720) the nominal fired model (correlation start values)
+    predicts: what the chain removes before it learns the wheel while firing (the engine's
+    low even orders are then left out of the estimate, ``analysis.FIRED_UNLEARNED_ORDERS``)."""
+    from .identify.pressure import fired_start_values
+    from .identify.speed import SpeedModel
+
+    c = cfg.replace(engine={"compression_ratio": float(compression_ratio)})
+    inputs = replace(inputs_for(op, fired=True), speed_rpm=float(speed_rpm))
+    m0, d0 = fired_start_values(c, inputs)
+    sim = SpeedModel(c, inputs).omega([(m0, d0, 1.0)] * c.engine.cylinders)
+    return sim / sim.mean() - 1.0
+
+
 def base_result(item: WorkItem, status: str = "ok", **kw) -> BlockResult:
     return BlockResult(block_index=item.block_index, t_start_ns=int(item.t_start_ns), t_end_ns=int(item.t_end_ns),
                        cycles_used=int(item.cycles_used), mode=item.mode, mean_speed_rpm=float(item.mean_speed_rpm),

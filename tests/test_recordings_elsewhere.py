@@ -216,3 +216,26 @@ def test_lost_edges_are_reported_in_the_result(cfg, short_cranking_events, tmp_p
     write_recording(path, evs)
     d = summary_json(analyze_recording(path))
     assert any("lost edges" in p for p in d["problems"]), d["problems"]
+
+
+def test_node_learns_the_wheel_while_firing_and_applies_it(cfg, short_cranking_events):
+    # before: the node learned only in motored phases; without one every fired block kept the
+    # wheel's errors (residual 1.7 rad/s on the foreign bench)
+    from monitor.node import Node, NodeHooks, NodeOptions
+    from tests.test_node import CaptureSink
+
+    sink = CaptureSink()
+    flags = {}
+    node = Node(cfg, sink=sink, options=NodeOptions(overflow="wait", diagnose_every_blocks=0, cycles_per_block=10,
+                                                    fired_learn_revolutions=60),
+                hooks=NodeHooks(on_block=lambda blk, item: flags.__setitem__(int(blk.block_index), item.flags)))
+    summary = node.run(short_cranking_events)
+    assert summary["wheel"]["applied"] and summary["wheel"]["revolutions"] >= 60
+    texts = [t for k, t, _ in sink.events if "while firing" in t]
+    assert any("left out" in t for t in texts), texts
+    fired = [b for b in sink.blocks if b.mode == "fired" and b.status == "ok"]
+    before = [b.residual_rms_rad_s for b in fired if "wheel_uncorrected" in flags[b.block_index]]
+    after = [b.residual_rms_rad_s for b in fired if "wheel_corrected" in flags[b.block_index]]
+    assert before and after
+    assert max(after) < 0.5 * min(before)
+    assert summary["compression_ratio"] == pytest.approx(cfg.engine.compression_ratio, rel=5e-3)

@@ -300,6 +300,12 @@ class SignalChain:
     def wheel_estimate(self) -> WheelEstimate:
         return estimate_from_state(self._state, self.layout)
 
+    def defer_correction(self, defer: bool) -> None:
+        """While ``defer``, learned revolutions do not update the applied correction (the
+        estimate is post-processed before it is applied, e.g. orders removed after learning
+        while firing); ``False`` returns to applying from ``min_learn_revolutions`` on."""
+        self._iprm[K.P_MIN_LEARN] = (1 << 62) if defer else self.options.min_learn_revolutions
+
     def load_wheel_estimate(self, est: WheelEstimate) -> None:
         """Use a previously learned estimate (applied at once if it has >= ``min_learn_revolutions``)."""
         if not isinstance(est, WheelEstimate):
