@@ -64,7 +64,14 @@ FIRING_THRESHOLD = 0.15  # firing indicator above this: fired (motored files: < 
 
 
 class DaqImportError(ValueError):
-    """A DAQ file or option that cannot be imported (what and why, with the file name)."""
+    """A DAQ file or option that cannot be imported (what and why, with the file name).
+    ``option``: the :class:`DaqOptions` field at fault (None for a file problem); ``why``:
+    the reason alone (a command line names its own flag with it)."""
+
+    def __init__(self, message: str, option: str | None = None, why: str | None = None):
+        super().__init__(message)
+        self.option = option
+        self.why = why if why is not None else message
 
 
 @dataclass(frozen=True)
@@ -94,7 +101,7 @@ class DaqOptions:
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
-            raise DaqImportError(f"option {name}: {why}")
+            raise DaqImportError(f"option {name}: {why}", option=name, why=why)
 
         for name in ("wheel_column", "pressure_column", "time_column"):
             v = getattr(self, name)

@@ -3,8 +3,9 @@
 Results go to ``--out``: ``results.parquet`` (one row per recording, fired segment and
 cylinder), ``records/*.json`` (one per recording), ``plots/*.png`` and ``batch.json``. A re-run
 skips recordings whose results are present and current (mtime and content key). Exit status:
-0 all recordings analysed, 1 some failed (their error rows are in the table), 2 bad input or
-the batch could not run.
+0 all recordings analysed, 1 some failed (their error rows are in the table) or some paths
+named no recording (reported on stderr, the others still run), 2 bad input (no recording at
+all) or the batch could not run, 130 / 143 / 129 interrupted (SIGINT / SIGTERM / SIGHUP).
 """
 from __future__ import annotations
 
@@ -19,10 +20,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", default=None, metavar="local|sequential|tcp://HOST:PORT",
                    help="'local' (a cluster on 127.0.0.1, default unless DASK_SCHEDULER_ADDRESS is set), "
                         "'sequential' (this process, no Dask) or the address of a running Dask scheduler")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
+    from monitor.cli import number
+
+    p.add_argument("--workers", type=number(1, 4096, integer=True), default=None, metavar="N",
                    help="local: number of worker processes (default: CPU count); remote: wait for N workers")
     p.add_argument("--out", default="batch-results", metavar="DIR", help="output folder (default: batch-results)")
-    p.add_argument("--timeout", type=float, default=30.0, metavar="S",
+    p.add_argument("--timeout", type=number(0.0, 86400.0, low_open=True, unit="s"), default=30.0, metavar="S",
                    help="seconds to connect to a remote scheduler and to wait for --workers (default 30)")
     p.add_argument("--no-diagnose", action="store_true", help="identification only, no diagnosis")
     p.add_argument("--force", action="store_true", help="re-analyse every recording, even up-to-date ones")
@@ -32,11 +35,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the batch report as one JSON object")
 
 
+def expand_each(items: list[str]) -> tuple[list, dict[str, str]]:
+    """The recordings each item names, and the items that name none (item -> why): one
+    missing path is reported, the rest of the batch still runs."""
+    from replay.batch import BatchInputError, expand_inputs
+
+    paths, missing = [], {}
+    for item in items:
+        try:
+            paths.extend(expand_inputs([item]))
+        except BatchInputError as exc:
+            missing[item] = str(exc)
+    return paths, missing
+
+
 def run(args: argparse.Namespace) -> int:
     from replay.batch import BatchError, BatchOptions, run_batch
 
+    recordings, missing = expand_each(list(args.recordings))
+    for item, why in missing.items():
+        print(f"monitor batch: skipped: {why}", file=sys.stderr)
+    if not recordings:
+        print("monitor batch: error: no recording to analyse (every path was skipped)", file=sys.stderr)
+        return 2
     try:
-        report = run_batch(args.recordings, args.out, scheduler=args.scheduler, workers=args.workers,
+        report = run_batch(recordings, args.out, scheduler=args.scheduler, workers=args.workers,
                            options=BatchOptions(diagnose=not args.no_diagnose), force=args.force,
                            retry_failed=args.retry_failed, progress=not args.no_progress and not args.json,
                            plots=not args.no_plots, timeout_s=args.timeout)
@@ -44,14 +67,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"monitor batch: error: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        json.dump(report.to_json(), sys.stdout, allow_nan=False)
+        out = report.to_json()
+        out["inputs_not_found"] = missing  # item -> why (not in batch.json: replay/batch.py writes that)
+        json.dump(out, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
     else:
         print(f"{report.recordings} recordings: {report.run} analysed, {report.skipped} up to date, "
               f"{report.failed} failed  ({report.scheduler}, {report.workers} worker(s), {report.wall_s:.1f} s)")
         for path, msg in report.failures.items():
             print(f"  failed: {path}: {msg}")
+        for item, why in missing.items():
+            print(f"  skipped: {why}")
         print(f"table   {report.table}")
         for p in report.plots:
             print(f"plot    {p}")
-    return 1 if report.failed else 0
+    return 1 if report.failed or missing else 0

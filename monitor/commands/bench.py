@@ -8,6 +8,7 @@ intake pressure ``--load`` (bar absolute; 1.0 = wide open throttle), each held f
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -20,33 +21,95 @@ def _epilog() -> str:
               "--effect jitter_ns=20 --effect tooth_error_deg=0.02")
 
 
+#: most engine time of one bench run [s]: keeps its memory and time bounded (one cycle
+#: schedule entry per engine cycle, the recording written as it goes)
+MAX_SESSION_S = 3600.0
+#: speed range of the bench's cycle model [rpm] (monitor/bench/session.py Phase.validate)
+SPEED_RANGE = (50.0, 10000.0)
+MAX_FIRED_POINTS = 100
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from monitor.cli import number
+
+    rpm = number(*SPEED_RANGE, unit="rpm", reason="the speed range of the bench's cycle model")
+    rpm_or_off = number(*SPEED_RANGE, unit="rpm", also=(0.0,), reason="the speed range of the bench's cycle model; "
+                        "0 = no such phase")
+    secs = number(0.0, MAX_SESSION_S, low_open=True, unit="s",
+                  reason=f"engine time; at most {MAX_SESSION_S:g} s keeps one bench run's memory bounded")
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.epilog = _epilog()
     p.add_argument("--out", metavar="FILE.mcap", help="recording to write (crank-monitor/1)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file (refused otherwise)")
     p.add_argument("--engine", help="engine TOML (default: the shipped DMB M202PB13)")
     p.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
                    help="switch on an effect with a magnitude (repeatable; list below)")
-    p.add_argument("--seconds", type=float, default=2.0, help="engine time of each fired phase [s] (default 2)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0): same seed, same ticks")
-    p.add_argument("--speed-rpm", type=float, nargs="+", default=[3000.0], help="fired phase speed(s) [rpm]")
-    p.add_argument("--load", type=float, nargs="+", default=[1.0],
+    p.add_argument("--seconds", type=secs, default=2.0,
+                   help=f"engine time of each fired phase [s] (default 2, at most {MAX_SESSION_S:g} in all)")
+    p.add_argument("--seed", type=number(0, 2**63 - 1, integer=True), default=0,
+                   help="random seed (default 0): same seed, same ticks")
+    p.add_argument("--speed-rpm", type=rpm, nargs="+", default=[3000.0],
+                   help=f"fired phase speed(s) [rpm, {SPEED_RANGE[0]:g}..{SPEED_RANGE[1]:g}]")
+    p.add_argument("--load", type=number(0.1, 4.0, unit="bar", reason="the intake pressure in bar, absolute; 1.0 = WOT"), nargs="+",
+                   default=[1.0],
                    help="intake pressure of the fired phase(s) [bar abs., 1.0 = WOT]; one value or one per speed")
-    p.add_argument("--ignition-deg-btdc", type=float, default=30.0, help="spark advance [deg BTDC] (default 30)")
-    p.add_argument("--lambda", dest="lambda_", type=float, default=1.0, help="air-fuel equivalence ratio (default 1)")
-    p.add_argument("--cranking-rpm", type=float, default=250.0, help="cranking speed [rpm]; 0 = no cranking phase")
-    p.add_argument("--cranking-cycles", type=int, default=3, help="cranking cycles (default 3)")
-    p.add_argument("--motored-rpm", type=float, default=0.0, help="motored (wheel-learning) phase speed [rpm]; 0 = none")
-    p.add_argument("--motored-seconds", type=float, default=2.0, help="engine time of the motored phase [s]")
-    p.add_argument("--ramp-cycles", type=int, default=4, help="cycles of each transition (default 4)")
+    p.add_argument("--ignition-deg-btdc", type=number(-20.0, 70.0, unit="deg BTDC"), default=30.0,
+                   help="spark advance [deg BTDC] (default 30)")
+    p.add_argument("--lambda", dest="lambda_", type=number(0.7, 1.5), default=1.0,
+                   help="air-fuel equivalence ratio (default 1)")
+    p.add_argument("--cranking-rpm", type=rpm_or_off, default=250.0, help="cranking speed [rpm]; 0 = no cranking phase")
+    p.add_argument("--cranking-cycles", type=number(1, 1000, integer=True), default=3, help="cranking cycles (default 3)")
+    p.add_argument("--motored-rpm", type=rpm_or_off, default=0.0,
+                   help="motored (wheel-learning) phase speed [rpm]; 0 = none")
+    p.add_argument("--motored-seconds", type=secs, default=2.0, help="engine time of the motored phase [s]")
+    p.add_argument("--ramp-cycles", type=number(0, 1000, integer=True), default=4,
+                   help="cycles of each transition (default 4)")
     p.add_argument("--can-frames", action="store_true", help="write the edges as CrankEdge frames on /can/frames")
     p.add_argument("--pressure", action="store_true", help="also write /cylinder/<k>/pressure per cycle")
     p.add_argument("--no-truth-omega", action="store_true", help="do not write the per-cycle true speed")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     p.add_argument("--can-interface", help="publish the edges live on this python-can interface (e.g. socketcan)")
     p.add_argument("--can-channel", help="python-can channel for --can-interface (e.g. vcan0)")
-    p.add_argument("--time-scale", type=float, default=1.0,
+    p.add_argument("--time-scale", type=number(0.0, 1e6), default=1.0,
                    help="live publication speed relative to real time (default 1; 0 = as fast as possible)")
+
+
+def session_seconds(args: argparse.Namespace) -> float:
+    """Engine time of the session the flags describe (ramps counted at their end speed)."""
+    speeds = list(args.speed_rpm)
+    t = args.seconds * len(speeds) + (args.motored_seconds if args.motored_rpm else 0.0)
+    if args.cranking_rpm:
+        t += args.cranking_cycles * 120.0 / args.cranking_rpm
+    ramps = len(speeds) + bool(args.motored_rpm) + bool(args.cranking_rpm) - 1
+    t += ramps * args.ramp_cycles * 120.0 / min(speeds + ([args.motored_rpm] if args.motored_rpm else []))
+    return t
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """The checks that need several flags; ValueError naming them."""
+    if not args.out and not args.can_interface:
+        raise ValueError("give --out FILE.mcap (recording) or --can-interface/--can-channel (live publication)")
+    if args.can_interface and not args.can_channel:
+        raise ValueError("--can-interface needs --can-channel")
+    speeds, loads = list(args.speed_rpm), list(args.load)
+    if len(speeds) > MAX_FIRED_POINTS:
+        raise ValueError(f"--speed-rpm takes at most {MAX_FIRED_POINTS} values, got {len(speeds)}")
+    if len(loads) not in (1, len(speeds)):
+        raise ValueError(f"--load takes one value or one per --speed-rpm ({len(speeds)}), got {len(loads)}")
+    t = session_seconds(args)
+    if not t <= MAX_SESSION_S:
+        raise ValueError(f"the session is {t:.0f} s of engine time (--seconds x {len(speeds)} --speed-rpm value(s) "
+                         f"+ --motored-seconds + cranking and ramps); at most {MAX_SESSION_S:g} s keeps one bench "
+                         "run's memory bounded")
+    if args.out:
+        from monitor.cli import check_output_file
+
+        check_output_file(args.out, "--out", overwrite=bool(getattr(args, "overwrite", False)))
+
+
+def _partial_path(target: str) -> str:
+    d, name = os.path.split(target)
+    return os.path.join(d, f".{name}.partial-{os.getpid()}")
 
 
 class _Progress:
@@ -82,18 +145,10 @@ def run(args: argparse.Namespace) -> int:
     from monitor.bench.session import standard_session
     from monitor.engine.config import load_engine
 
-    if not args.out and not args.can_interface:
-        raise ValueError("give --out FILE.mcap (recording) or --can-interface/--can-channel (live publication)")
-    if args.can_interface and not args.can_channel:
-        raise ValueError("--can-interface needs --can-channel")
+    check_args(args)
     speeds, loads = list(args.speed_rpm), list(args.load)
     if len(loads) == 1:
         loads = loads * len(speeds)
-    if len(loads) != len(speeds):
-        raise ValueError(f"--load takes one value or one per --speed-rpm ({len(speeds)}), got {len(loads)}")
-    for v in loads:
-        if not 0.1 <= v <= 4.0:
-            raise ValueError(f"--load is the intake pressure in bar (0.1..4.0), got {v}")
     effects = Effects.from_any(args.effect)
     cfg = load_engine(args.engine)
     spec = standard_session(fired=[(s, l * 1e5) for s, l in zip(speeds, loads)], seconds=args.seconds,
@@ -117,8 +172,16 @@ def run(args: argparse.Namespace) -> int:
             prog.done()
             print(f"published {frames} CrankEdge frames on {args.can_interface}:{args.can_channel}")
         else:
-            counts = write_recording(args.out, bench.events(), can_frames=args.can_frames,
-                                     compression=args.compression, on_event=prog)
+            target = args.out
+            tmp = _partial_path(target) if os.path.lexists(target) else None  # --overwrite: the old file stays
+            try:                                                                # until the new one is complete
+                counts = write_recording(tmp or target, bench.events(), can_frames=args.can_frames,
+                                         compression=args.compression, on_event=prog)
+                if tmp:
+                    os.replace(tmp, target)
+            finally:
+                if tmp and os.path.lexists(tmp):
+                    os.unlink(tmp)
             prog.done()
             print(f"wrote {args.out}: {bench.total_cycles} cycles, {counts['edges']} edges, "
                   f"{counts['operating_points']} operating points, {counts['pressure_cycles']} pressure cycles, "

@@ -3,26 +3,53 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 import numpy as np
 
 
+#: finest integration step [deg]: bounds the work of one simulation (720 / step steps per cycle)
+MIN_STEP_DEG = 0.01
+
+
+def step_deg(text: str) -> float:
+    """argparse type of ``--step-deg``: a step that divides 1 deg, in 0.01..1 deg."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and MIN_STEP_DEG <= v <= 1.0):
+        raise argparse.ArgumentTypeError(f"must be in {MIN_STEP_DEG:g}..1 deg and divide 1 deg (1, 0.5, 0.25, 0.1, "
+                                         f"...), got {text!r} (720 / step steps per cycle: the step sizes the work)")
+    inv = 1.0 / v
+    if abs(inv - round(inv)) > 1e-9:
+        raise argparse.ArgumentTypeError(f"must divide 1 deg exactly (1, 0.5, 0.25, 0.2, 0.1, ...), got {text!r}")
+    return v
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from monitor.cli import number
+
     p.add_argument("--engine", help="engine TOML (default: the shipped DMB M202PB13)")
-    p.add_argument("--speed-rpm", type=float, required=True)
-    p.add_argument("--intake-pressure-pa", type=float, default=1.0e5)
-    p.add_argument("--intake-temperature-k", type=float, default=305.0)
-    p.add_argument("--ignition-deg-btdc", type=float, default=35.0)
-    p.add_argument("--lambda", dest="lambda_", type=float, default=1.0)
-    p.add_argument("--form-factor", type=float, help="Wiebe m (default: Bonatesta correlation)")
-    p.add_argument("--duration-deg", type=float, help="combustion duration (default: Lindstrom correlation)")
-    p.add_argument("--cf-heat", type=float, default=1.0, help="heat-transfer correction factor CF_alpha_w")
-    p.add_argument("--compression-ratio", type=float, help="override the engine's compression ratio")
+    p.add_argument("--speed-rpm", type=number(50.0, 10000.0, unit="rpm", reason="the cycle model's speed range"),
+                   required=True)
+    p.add_argument("--intake-pressure-pa", type=number(1e4, 4e5, unit="Pa"), default=1.0e5)
+    p.add_argument("--intake-temperature-k", type=number(200.0, 500.0, unit="K"), default=305.0)
+    p.add_argument("--ignition-deg-btdc", type=number(-20.0, 70.0, unit="deg BTDC"), default=35.0)
+    p.add_argument("--lambda", dest="lambda_", type=number(0.7, 1.5), default=1.0)
+    p.add_argument("--form-factor", type=number(0.0, 15.0, low_open=True, high_open=True),
+                   help="Wiebe m (default: Bonatesta correlation)")
+    p.add_argument("--duration-deg", type=number(5.0, 200.0, unit="deg"),
+                   help="combustion duration (default: Lindstrom correlation)")
+    p.add_argument("--cf-heat", type=number(0.0, 10.0, low_open=True), default=1.0,
+                   help="heat-transfer correction factor CF_alpha_w")
+    p.add_argument("--compression-ratio", type=number(2.0, 30.0, low_open=True, high_open=True),
+                   help="override the engine's compression ratio")
     p.add_argument("--motored", action="store_true", help="ignition off")
-    p.add_argument("--load-torque-nm", type=float,
+    p.add_argument("--load-torque-nm", type=number(-1e4, 1e4, unit="N m"),
                    help="given dynamometer torque: report the speed drift per cycle instead of balancing")
-    p.add_argument("--step-deg", type=float, default=0.5, help="integration step (divides 1 deg)")
+    p.add_argument("--step-deg", type=step_deg, default=0.5, help="integration step (divides 1 deg; 0.01..1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE.png", help="pressure, MFB and heat-release plot (paper Fig. 8a)")
 
@@ -32,6 +59,10 @@ def run(args: argparse.Namespace) -> int:
     from monitor.engine.cylinder import CycleInputs, ModelOptions
     from monitor.simulation import simulate_engine
 
+    if args.plot:
+        from monitor.cli import check_output_file
+
+        check_output_file(args.plot, "--plot")  # before the work, not after it
     cfg = load_engine(args.engine)
     inp = CycleInputs(speed_rpm=args.speed_rpm, intake_pressure_pa=args.intake_pressure_pa,
                       intake_temperature_k=args.intake_temperature_k, ignition_deg_btdc=args.ignition_deg_btdc,
