@@ -497,9 +497,13 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
             om, lam, n = block_average([b for b, _ in cleaned])
             entry["cycles_identified"] = n
             op = inputs_from_op(s.op)
+            blocks = [b for b, _ in cleaned]
+            wts = np.array([b.cycles_used for b in blocks], dtype=float)
+            noise = float(np.sqrt(np.sum((wts * np.array([b.noise_rad_s for b in blocks])) ** 2)) / wts.sum())
             fit = fit_speed(cfg_id, om, op, measurement=MeasurementOperator(cfg_id, lam),
                             options=SpeedFitOptions(unlearned_wheel_orders=tuple(wheel.get("orders_not_learned", ())))
-                            if wheel.get("phase") == "fired" else None)
+                            if wheel.get("phase") == "fired" else None,
+                            load_torque_nm=None if mis else s.op.load_torque_nm, noise_rad_s=noise)
             entry["speed"] = {"cylinders": fit.cylinders, "residual_rms_rad_s": fit.residual_rms_rad_s,
                               "iterations": fit.fit.iterations, "model_evaluations": fit.fit.model_evaluations,
                               "wall_time_s": fit.fit.wall_time_s, "active_bounds": fit.fit.active_bounds,
@@ -512,11 +516,12 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
                 "ignition_delay_deg": float(cfg_id.model.ignition_delay_deg),
                 "soc_deg_atdc": float(fit.cylinders[0]["soc_deg_atdc"]),
                 "text": "m and duration depend on this convention; mfb10/50/90_deg_atdc do not"}
-            entry["load_torque"] = {
-                "model": "balanced",
-                "text": "the load torque balancing the model's cycle (periodic steady state); the recording's "
-                        "measured load_torque_nm is not used by the speed fit yet",
-                "measured_nm": s.op.load_torque_nm}
+            entry["load_torque"] = dict(fit.load_torque, text=(
+                "the measured mean load torque is one more residual of the speed fit (the paper's equation of motion)"
+                if fit.load_torque["model"] == "measured" else
+                "the load torque balancing the model's cycle (periodic steady state): "
+                + ("the measured mean holds the misfiring cycles" if mis and s.op.load_torque_nm is not None
+                   else "the recording gives no load_torque_nm")))
         if source in ("pressure", "both"):
             entry["pressure"] = _pressure_fits(cfg_id, s, segs)
         fired.append(entry)

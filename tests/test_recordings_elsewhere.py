@@ -100,7 +100,39 @@ def test_top_level_result_is_the_steady_segment_with_mfb_angles(cfg, short_crank
         assert c["mfb10_deg_atdc"] < c["mfb50_deg_atdc"] < c["mfb90_deg_atdc"]
         assert c["burn_10_90_deg"] == pytest.approx(c["mfb90_deg_atdc"] - c["mfb10_deg_atdc"])
     assert fired[i]["start_of_combustion"]["ignition_delay_deg"] == cfg.model.ignition_delay_deg
-    assert fired[i]["load_torque"]["model"] == "balanced"
+    lt = fired[i]["load_torque"]
+    # the bench reports its dynamometer's mean torque: the speed fit uses it
+    assert lt["model"] == "measured" and lt["measured_nm"] is not None
+    assert lt["sigma_nm"] > 0 and lt["model_balancing_nm"] > 0
+
+
+def test_the_speed_fit_uses_the_measured_load_torque(cfg):
+    from monitor.analysis import block_average, identification_block
+    from monitor.identify.measurement import MeasurementOperator
+    from monitor.identify.speed import fit_speed
+
+    # a perfect wheel: the fit is then our bench's truth model and the torque balance holds
+    spec = standard_session(fired=[(3000.0, 1.0e5)], seconds=2.5, cranking_rpm=250.0, cranking_cycles=4)
+    segs = _segments(cfg, list(run_session(cfg, spec, {}, seed=11)))
+    s = max([s for s in segs if s.mode == "fired" and s.blocks], key=lambda s: len(s.blocks))
+    blocks = [identification_block(cfg, b)[0] for b in s.blocks]
+    om, lam, _ = block_average(blocks)
+    kw = dict(measurement=MeasurementOperator(cfg, lam), noise_rad_s=float(np.mean([b.noise_rad_s for b in blocks])))
+    free = fit_speed(cfg, om, inputs_from_op(s.op), **kw)
+    assert free.load_torque["model"] == "balanced"
+    t_meas = s.op.load_torque_nm
+    assert t_meas is not None
+    # the free fit's balancing torque is the bench's measured torque (same model)
+    assert abs(free.load_torque["model_balancing_nm"] - t_meas) < 0.005 * t_meas
+    used = fit_speed(cfg, om, inputs_from_op(s.op), load_torque_nm=t_meas, **kw)
+    assert used.load_torque["model"] == "measured" and used.fit.residual.size == 721
+    # a load torque 10 % off the truth pulls the fit toward it (weighted by the torque's
+    # 0.25 % uncertainty against the trace's noise: the trace, which carries IMEP through the
+    # ripple amplitude, keeps most of the weight) and its row holds the mismatch
+    off = fit_speed(cfg, om, inputs_from_op(s.op), load_torque_nm=1.1 * t_meas, **kw)
+    assert off.load_torque["model_balancing_nm"] > used.load_torque["model_balancing_nm"] + 1e-3
+    assert np.mean([c["imep_pa"] for c in off.cylinders]) > np.mean([c["imep_pa"] for c in used.cylinders])
+    assert off.fit.residual[-1] > 0 and off.residual_rms_rad_s > used.residual_rms_rad_s
 
 
 def test_wheel_learned_while_firing_without_a_motored_phase(cfg, short_cranking_events):

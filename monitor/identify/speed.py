@@ -28,6 +28,22 @@ from .lm import FitResult, fit
 from .pressure import fired_start_values
 
 PARAMS = ("form_factor", "duration_deg", "cf_heat")
+TORQUE_SIGMA_REL = 0.0025  # dynamometer torque: a class-0.1 torque flange with margin
+TORQUE_SIGMA_MIN_NM = 0.2
+
+
+def torque_sigma_nm(torque_nm: float | None) -> float | None:
+    """Uncertainty of a measured (dynamometer) mean torque, None when it was not measured."""
+    return None if torque_nm is None else max(TORQUE_SIGMA_MIN_NM, TORQUE_SIGMA_REL * abs(torque_nm))
+
+
+def smoothed_trace_dof(smoothing_lambda: float) -> float:
+    """Independent values in a 720-point trace smoothed with ``smoothing_lambda`` (the
+    smoothing spline's effective degrees of freedom; 720 unsmoothed)."""
+    from ..signal.smoothing import _weights, penalty_eigenvalues
+
+    lam = max(float(smoothing_lambda), 0.0)
+    return float(np.sum(_weights(720) / (1.0 + lam * penalty_eigenvalues(720, 1.0)))) if lam > 0 else 720.0
 DEFAULT_REL_BOUNDS = {"form_factor": 0.4, "duration_deg": 0.1, "cf_heat": 0.4}
 _IVC_IDX = [S_MU, S_TU, S_XR]  # the IVC state components the periodic iteration carries
 
@@ -86,10 +102,11 @@ class SpeedFit:
     crank: object
     options: SpeedFitOptions
     wheel: list = field(default_factory=list)  # the wheel orders fitted with the combustion
+    load_torque: dict = field(default_factory=dict)  # which load torque the fit used
 
     def to_json(self) -> dict:
         return {"cylinders": self.cylinders, "residual_rms_rad_s": self.residual_rms_rad_s,
-                "wheel_orders_fitted": self.wheel,
+                "wheel_orders_fitted": self.wheel, "load_torque": self.load_torque,
                 "iterations": self.fit.iterations, "model_evaluations": self.fit.model_evaluations,
                 "wall_time_s": self.fit.wall_time_s, "active_bounds": self.fit.active_bounds,
                 "success": self.fit.success}
@@ -254,7 +271,8 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
               start: Sequence[dict] | dict | None = None, reference: dict | None = None,
               options: SpeedFitOptions | None = None, weights: np.ndarray | None = None,
               model: SpeedModel | None = None, measurement=None,
-              jacobian: np.ndarray | None = None) -> SpeedFit:
+              jacobian: np.ndarray | None = None, load_torque_nm: float | None = None,
+              noise_rad_s: float | None = None) -> SpeedFit:
     """Fit per-cylinder m, duration and CF_alpha_w to a measured averaged cycle omega(phi).
 
     ``op``: the operating point (speed = mean of the measured trace is used, ignition,
@@ -267,6 +285,13 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     report for it); None compares the model's 1-deg samples directly. ``jacobian``: the
     Jacobian of a previous fit (``SpeedFit.fit.jacobian``) for a warm start: Broyden-updated
     instead of recomputed while it keeps working.
+
+    ``load_torque_nm``: the measured mean load torque (the paper's equation of motion uses
+    it). With ``noise_rad_s`` (the trace's noise per point) it is one more residual: the
+    model's balancing load torque against it, weighted by its uncertainty
+    (``torque_sigma_nm``) against the trace's noise (whose 720 points hold only the
+    smoothing spline's degrees of freedom: ``measurement.lam``). The trace itself is
+    compared in its periodic steady state either way.
     """
     t0 = time.perf_counter()
     o = options or (model.options if model else SpeedFitOptions())
@@ -326,6 +351,16 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     sw = np.sqrt(w)
 
     meas = measurement if measurement is not None else (lambda v: v)
+    torque_w = 0.0
+    if load_torque_nm is not None and noise_rad_s is not None and noise_rad_s > 0:
+        lam = float(getattr(measurement, "lam", 0.0) or 0.0)
+        torque_w = float(noise_rad_s) * np.sqrt(720.0 / smoothed_trace_dof(lam)) / torque_sigma_nm(load_torque_nm)
+
+    def tail(crank_res) -> np.ndarray:
+        """The measured mean load torque against the model's balancing one (0 or 1 rows)."""
+        if not torque_w:
+            return np.zeros(0)
+        return np.array([torque_w * (float(load_torque_nm) - float(crank_res.load_torque_nm))])
 
     def unpack(x):
         return _unpack(x[:n_comb], n, o.share_cf)
@@ -335,10 +370,18 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
         return 1.0 + basis @ x[n_comb:] if orders else 1.0
 
     def residual(x):
-        return sw * (om - meas(sm.omega(unpack(x))) * factor(x))
+        if not torque_w:
+            return sw * (om - meas(sm.omega(unpack(x))) * factor(x))
+        c = sm.omega(unpack(x), return_all=True)
+        return np.concatenate([sw * (om - meas(c.omega_rad_s) * factor(x)), tail(c)])
 
     def residual_sweep(x):
-        return sw * (om - meas(sm.omega_sweep(unpack(x))) * factor(x))
+        per = unpack(x)
+        if not torque_w:
+            return sw * (om - meas(sm.omega_sweep(per)) * factor(x))
+        res = [sm.cylinder_sweep(k, *p) for k, p in enumerate(per)]
+        c = sm.crank(np.vstack([r.pressure_pa for r in res]), res)
+        return np.concatenate([sw * (om - meas(c.omega_rad_s) * factor(x)), tail(c)])
 
     def jac(x, r, sweep=False):
         """Structured forward-difference Jacobian about the periodic model at x. ``sweep``:
@@ -348,12 +391,16 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
         base = [sm.cylinder(k, *p) for k, p in enumerate(per)]
         pr = np.vstack([b.pressure_pa for b in base])
         fx = factor(x)
-        om_base = meas(sm.crank(pr).omega_rad_s) if sweep else (om - r / np.where(sw > 0, sw, 1)) / fx
+        if torque_w or sweep:
+            c0 = sm.crank(pr)
+            om_base, t_base = meas(c0.omega_rad_s), float(c0.load_torque_nm)
+        else:
+            om_base = (om - r[:720] / np.where(sw > 0, sw, 1)) / fx
         col = sm.cylinder_pressure_closed if o.fast_jacobian else sm.cylinder_pressure_fd
-        J = np.empty((720, x.size))
+        J = np.zeros((720 + (1 if torque_w else 0), x.size))
         npk = 2 if o.share_cf else 3
         for j in range(n_comb, x.size):
-            J[:, j] = -sw * om_base * basis[:, j - n_comb]
+            J[:720, j] = -sw * om_base * basis[:, j - n_comb]
         for j in range(n_comb):
             h = o.fd_rel_step * max(abs(x[j]), 1e-6)
             if x[j] + h > hi_arr[j]:
@@ -366,14 +413,16 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
                 p[q] += h
                 pr2 = pr.copy()
                 pr2[k] = col(k, *p, base[k])
-            om2 = meas(sm.crank(pr2).omega_rad_s)
-            J[:, j] = -sw * (om2 - om_base) * fx / h
+            c2 = sm.crank(pr2)
+            J[:720, j] = -sw * (meas(c2.omega_rad_s) - om_base) * fx / h
+            if torque_w:
+                J[720, j] = -torque_w * (float(c2.load_torque_nm) - t_base) / h
         return J
 
     hi_arr = np.array(hi)
     n_runs0 = sm.n_cylinder_runs
     count = lambda: sm.n_cylinder_runs - n_runs0  # noqa: E731
-    warm = jacobian is not None and np.shape(jacobian) == (720, x0.size)
+    warm = jacobian is not None and np.shape(jacobian) == (720 + (1 if torque_w else 0), x0.size)
     if warm and o.warm_sweeps and o.method == "lm":
         fr = _fit_warm(residual_sweep, residual, lambda x, r: jac(x, r, sweep=True), x0, lo, hi, names, jacobian, o,
                        count, sm, unpack, x_scale)
@@ -410,8 +459,13 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
                           "sin_rel_stderr": float(sb), "tooth_error_amplitude_deg": float(np.degrees(amp / q)),
                           "tooth_error_amplitude_stderr_deg": float(np.degrees(np.hypot(sa, sb) / np.sqrt(2) / q))})
     resid = om - meas(crank.omega_rad_s) * factor(fr.x)
+    load_info = {"model": "measured" if torque_w else "balanced",
+                 "measured_nm": None if load_torque_nm is None else float(load_torque_nm),
+                 "model_balancing_nm": float(crank.load_torque_nm),
+                 "sigma_nm": torque_sigma_nm(load_torque_nm) if torque_w else None}
     fr.wall_time_s = time.perf_counter() - t0
     return SpeedFit(cylinders=cyls, fit=fr, omega_sim_rad_s=crank.omega_rad_s, residual_rad_s=resid, wheel=wheel_out,
+                    load_torque=load_info,
                     residual_rms_rad_s=float(np.sqrt(np.mean(resid**2))), cylinder_results=cyl_res, crank=crank,
                     options=o)
 
@@ -439,7 +493,7 @@ def _wheel_uncertainty(cfg: EngineConfig, cyls: list[dict], fr: FitResult, names
     the Wiebe law's MFB50 gradient; ``wheel_limited`` is set when the wheel part dominates."""
     J = fr.jacobian
     cov = None
-    if J is not None and np.shape(J)[0] == 720:
+    if J is not None and np.shape(J)[0] >= 720:
         J = np.asarray(J, dtype=float)
         dof = max(J.shape[0] - J.shape[1], 1)
         try:
@@ -454,7 +508,8 @@ def _wheel_uncertainty(cfg: EngineConfig, cyls: list[dict], fr: FitResult, names
             for fn in (np.cos, np.sin):
                 cols.append(-sw * om_fit * fn(q * phi))
                 sig.append(q * np.radians(o.wheel_order_sigma_deg))
-        Jw = np.vstack(cols).T
+        Jw = np.zeros((J.shape[0], len(cols)))
+        Jw[:720] = np.vstack(cols).T
         A = -np.linalg.pinv(J) @ Jw
         cov_w = (A * np.square(sig)) @ A.T
     for c in cyls:
