@@ -309,3 +309,17 @@ def test_fuzz_simulate_numbers(pairs):
                 intake_temperature_k=args.intake_temperature_k, ignition_deg_btdc=args.ignition_deg_btdc,
                 lambda_=args.lambda_, form_factor=args.form_factor, duration_deg=args.duration_deg,
                 cf_heat=args.cf_heat, compression_ratio=args.compression_ratio).validate()
+
+
+# ------------------------------------------------------------------ exit status 1: valid input, no result
+
+@pytest.mark.parametrize("config", [{}, {"wheel": {"teeth": 100_000_000}}])
+def test_replay_without_a_result_exits_1(tmp_path, capsys, config):
+    from test_replay_io import write_raw
+
+    p = tmp_path / "empty.mcap"
+    write_raw(p, [("/engine/config", config, 0)])
+    assert main(["replay", str(p), "--no-progress", "--headless", "--log", str(tmp_path / "log")]) == 1
+    err = capsys.readouterr().err
+    assert "no result" in err and "Traceback" not in err
+    assert (tmp_path / "log" / "summary.json").exists()

@@ -12,6 +12,10 @@ low-priority thread; the end-of-run text has a ``diagnosis`` line (count, last v
 the headless log a ``diagnoses.jsonl``. The replay ends when a running diagnosis is done.
 
 The output options are shared with ``monitor live`` (:func:`add_output_arguments`).
+
+Exit status: 0 at least one block identified, 1 none (a valid recording without a result),
+2 bad input, 130 / 143 / 129 interrupted by SIGINT / SIGTERM / SIGHUP (the log is finished
+in each case: summary and Parquet tables).
 """
 from __future__ import annotations
 
@@ -264,4 +268,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"replay interrupted ({interrupt_name(interrupted)}): queued blocks were skipped", file=sys.stderr)
     report(node, summary)
     write_summary_json(args.summary_json, summary)
-    return interrupt_exit_code(interrupted) if interrupted is not None else 0
+    if interrupted is not None:
+        return interrupt_exit_code(interrupted)
+    if not summary["results"]["ok"]:  # a valid recording that gave no result: exit 1 (docs/bad-input.md)
+        print(f"monitor replay: no result: no block was identified ({summary['blocks']} blocks from the signal "
+              "chain)", file=sys.stderr)
+        return 1
+    return 0
