@@ -94,7 +94,9 @@ def number(low: float | None = None, high: float | None = None, *, integer: bool
             return v
         if not integer and not math.isfinite(v):
             raise argparse.ArgumentTypeError(f"must be a finite number{' ' + span if span else ''}, got {text!r}")
-        if (low is not None and (v <= low if low_open else v < low)) or (high is not None and (v >= high if high_open else v > high)):
+        too_low = low is not None and (v <= low if low_open else v < low)
+        too_high = high is not None and (v >= high if high_open else v > high)
+        if too_low or too_high:
             raise argparse.ArgumentTypeError(f"must be {span}, got {text!r}{tail}")
         return v
 

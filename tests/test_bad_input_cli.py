@@ -103,7 +103,8 @@ def test_replay_bad_values(capsys, argv, flag):
     _one_line_error(capsys, flag)
 
 
-@pytest.mark.parametrize("argv, flag", [(["--duration", "-1"], "--duration"), (["--idle-timeout", "nan"], "--idle-timeout"),
+@pytest.mark.parametrize("argv, flag", [(["--duration", "-1"], "--duration"),
+                                        (["--idle-timeout", "nan"], "--idle-timeout"),
                                         (["--speed-rpm", "inf"], "--speed-rpm")])
 def test_live_bad_values(capsys, argv, flag):
     assert main(["live", "--interface", "virtual", "--channel", "bad-input", *argv]) == 2

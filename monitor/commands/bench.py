@@ -50,7 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="random seed (default 0): same seed, same ticks")
     p.add_argument("--speed-rpm", type=rpm, nargs="+", default=[3000.0],
                    help=f"fired phase speed(s) [rpm, {SPEED_RANGE[0]:g}..{SPEED_RANGE[1]:g}]")
-    p.add_argument("--load", type=number(0.1, 4.0, unit="bar", reason="the intake pressure in bar, absolute; 1.0 = WOT"), nargs="+",
+    p.add_argument("--load", type=number(0.1, 4.0, unit="bar", reason="the intake pressure in bar, absolute; 1.0 = WOT"),
+                   nargs="+",
                    default=[1.0],
                    help="intake pressure of the fired phase(s) [bar abs., 1.0 = WOT]; one value or one per speed")
     p.add_argument("--ignition-deg-btdc", type=number(-20.0, 70.0, unit="deg BTDC"), default=30.0,
@@ -58,7 +59,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lambda", dest="lambda_", type=number(0.7, 1.5), default=1.0,
                    help="air-fuel equivalence ratio (default 1)")
     p.add_argument("--cranking-rpm", type=rpm_or_off, default=250.0, help="cranking speed [rpm]; 0 = no cranking phase")
-    p.add_argument("--cranking-cycles", type=number(1, 1000, integer=True), default=3, help="cranking cycles (default 3)")
+    p.add_argument("--cranking-cycles", type=number(1, 1000, integer=True), default=3,
+                   help="cranking cycles (default 3)")
     p.add_argument("--motored-rpm", type=rpm_or_off, default=0.0,
                    help="motored (wheel-learning) phase speed [rpm]; 0 = none")
     p.add_argument("--motored-seconds", type=secs, default=2.0, help="engine time of the motored phase [s]")
