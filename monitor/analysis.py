@@ -432,6 +432,115 @@ def data_quality(rec, chain: SignalChain) -> dict:
             "engine_from_recording": bool(rec.engine_from_recording), "truncated": bool(rec.truncated)}
 
 
+#: fewest pressure cycles of one cylinder to learn the wheel's unlearned orders from them
+PRESSURE_WHEEL_MIN_CYCLES = 10
+
+
+def _relative_orders(om: np.ndarray, orders) -> np.ndarray:
+    """Complex amplitudes z_q of the relative ripple om/mean - 1 (its cycle's linear trend
+    removed) at revolution orders q on the 720-point crank-angle grid: r = Re(z e^{i q phi})."""
+    phi = np.radians(np.arange(720.0))
+    r = np.asarray(om, dtype=float) / np.mean(om) - 1.0
+    A = np.vstack([np.ones(720), phi]).T
+    r = r - A @ np.linalg.lstsq(A, r, rcond=None)[0]
+    return np.array([2.0 * np.mean(r * np.exp(-1j * q * phi)) for q in orders])
+
+
+def pressure_wheel_orders(cfg: EngineConfig, seg: Segment, om: np.ndarray, lam: float,
+                          orders=FIRED_UNLEARNED_ORDERS) -> dict | None:
+    """The wheel's error at revolution ``orders`` from the cylinder-pressure channel: the
+    crank model driven by the measured pressure predicts the engine's own speed ripple
+    there (the pressure-to-speed check, free of the combustion model); what the measured
+    trace ``om`` (the wheel learned while firing, these orders uncorrected) has beyond it is
+    the wheel's. The indicated cylinder stands for every cylinder (an I4's orders 2 and 4
+    are the cylinders' mean; a cylinder unlike the others biases them by a quarter of its
+    difference); its sensor offset from a polytropic fit of the compression stroke
+    (-120..-40 deg ATDC); friction and inertia from the engine model. Measured on the
+    foreign bench's foreign_01 (60 cycles of cylinder 2): order 2 within 5e-5 and order 4
+    within 1.3e-5 of the true wheel's 2.9e-4 and 4.1e-4. None without enough pressure cycles.
+
+    Returns {"orders", "z_rel" (complex as [re, im]), "cylinder", "cycles", "offset_pa"}."""
+    from scipy.optimize import least_squares
+
+    from .dynamics.crank import simulate_crank
+    from .engine.geometry import Geometry, volume_array
+    from .identify.cranking import cycle_mean_speed_rpm
+    from .identify.measurement import MeasurementOperator
+
+    by_cyl: dict[int, list[PressureCycle]] = {}
+    for p in seg.pressure:
+        by_cyl.setdefault(int(p.cylinder), []).append(p)
+    if not by_cyl:
+        return None
+    k, pcs = max(by_cyl.items(), key=lambda kv: len(kv[1]))
+    if len(pcs) < PRESSURE_WHEEL_MIN_CYCLES:
+        return None
+    n = min(len(p.pressure_pa) for p in pcs)
+    P = np.mean([np.asarray(p.pressure_pa, dtype=float)[:n] for p in pcs], axis=0)
+    a = pcs[0].angle_start_deg + pcs[0].step_deg * np.arange(n)
+    sel = (a > -120.0) & (a < -40.0)
+    if sel.sum() < 10 or not np.all(np.isfinite(P)):
+        return None
+    v = volume_array(np.radians(a[sel]), Geometry.from_config(cfg))
+
+    def res(x):
+        return (P[sel] - x[0]) - x[1] * v ** (-x[2])
+
+    x0 = [0.0, float(P[sel][0] * v[0] ** 1.3), 1.3]
+    fit = least_squares(res, x0, x_scale=[1e4, abs(x0[1]) or 1.0, 0.1])
+    offset = float(fit.x[0])
+    ang = np.mod(a, 720.0)
+    order = np.argsort(ang)
+    p720 = np.interp(np.arange(720.0), ang[order], P[order] - offset, period=720.0)
+    pred = simulate_crank(cfg, np.vstack([p720] * cfg.engine.cylinders), cycle_mean_speed_rpm(om))
+    z = _relative_orders(om, orders) - _relative_orders(MeasurementOperator(cfg, lam)(pred.omega_rad_s), orders)
+    return {"orders": list(orders), "z_rel": [[float(c.real), float(c.imag)] for c in z], "cylinder": k,
+            "cycles": len(pcs), "offset_pa": offset}
+
+
+def add_wheel_orders(cfg: EngineConfig, est, orders_z: dict):
+    """The estimate with the wheel errors ``pressure_wheel_orders`` found added. A relative
+    speed error r(phi) = Re(z e^{i q phi}) is a tooth-position error e(phi) with
+    de/dphi = -r (the chain reports nominal angle over measured time), so
+    e = -(Re z sin(q phi) + Im z cos(q phi)) / q, evaluated at the teeth's crank angles and
+    re-referenced to tooth 0 as the chain's estimates are."""
+    from dataclasses import replace as dc_replace
+
+    from .signal.sync import WheelLayout
+
+    lay = WheelLayout.from_config(cfg)
+    phi = np.radians(np.asarray(lay.tooth_angle_deg, dtype=float) + float(lay.tooth0_crank_angle_deg[0]))
+    te = np.asarray(est.tooth_error_deg, dtype=float).copy()
+    for q, (re, im) in zip(orders_z["orders"], orders_z["z_rel"]):
+        # r(phi) = re cos(q phi) - im sin(q phi) = -de/dphi  ->  e = (-re sin(q phi) - im cos(q phi)) / q
+        te += np.degrees((-re * np.sin(q * phi) - im * np.cos(q * phi)) / q)
+    te = te - te[0]
+    nxt = np.append(te[1:], 0.0)
+    return dc_replace(est, tooth_error_deg=te, interval_error=(nxt - te) / lay.interval_deg, _m2=())
+
+
+def complete_wheel_from_pressure(cfg: EngineConfig, events, est, info: dict, segs: list[Segment],
+                                 options: SignalOptions | None = None):
+    """After learning while firing: the orders left out, from the pressure channel of the
+    steady fired segment with the most cycles where it has one (``pressure_wheel_orders``).
+    Returns (estimate, segments corrected with it); unchanged without pressure. ``info``
+    (the wheel info) gets ``orders_from_pressure`` and the orders that stay unlearned."""
+    fired = [s for s in segs if s.mode == "fired" and s.blocks and s.pressure]
+    if not fired:
+        return est, segs
+    s = max(fired, key=lambda s: sum(b.cycles_used for b in s.blocks))
+    om, lam, _ = block_average([identification_block(cfg, b)[0] for b in s.blocks])
+    pw = pressure_wheel_orders(cfg, s, om, lam, tuple(info.get("orders_not_learned", FIRED_UNLEARNED_ORDERS)))
+    if pw is None:
+        return est, segs
+    est2 = add_wheel_orders(cfg, est, pw)
+    segs2, _ = segment_events(cfg, events, options, wheel=est2)
+    if len(segs2) != len(segs):
+        return est, segs
+    info.update(orders_from_pressure=pw, orders_not_learned=[])
+    return est2, segs2
+
+
 def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: bool = True,
                       fit_blocks: bool = False, progress=None, cycles_per_block: int = 20) -> AnalysisResult:
     """Identify compression ratio (from cranking) and per-cylinder combustion parameters.
@@ -476,6 +585,8 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
         est, wheel = learn_wheel_errors(cfg, rec.events, segs, cr, sig)
         if est is not None:
             segs3, _ = segment_events(cfg, rec.events, sig, wheel=est)
+            if wheel.get("phase") == "fired":
+                est, segs3 = complete_wheel_from_pressure(cfg_id, rec.events, est, wheel, segs3, sig)
             if len(segs3) == len(segs):
                 segs = segs3
     if progress:

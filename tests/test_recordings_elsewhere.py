@@ -271,3 +271,30 @@ def test_node_learns_the_wheel_while_firing_and_applies_it(cfg, short_cranking_e
     assert before and after
     assert max(after) < 0.5 * min(before)
     assert summary["compression_ratio"] == pytest.approx(cfg.engine.compression_ratio, rel=5e-3)
+
+
+@pytest.fixture(scope="module")
+def indicated_events(cfg):
+    """No motored phase, a normal wheel, the cylinder pressure recorded (every cylinder)."""
+    spec = standard_session(fired=[(3000.0, 1.0e5)], seconds=2.5, cranking_rpm=250.0, cranking_cycles=4,
+                            pressure=True)
+    return list(run_session(cfg, spec, WHEEL, seed=11))
+
+
+def test_wheel_orders_left_out_while_firing_come_from_the_pressure_channel(cfg, indicated_events, tmp_path):
+    # before: orders 2 and 4 stayed uncorrected and MFB50 was wheel-limited
+    from monitor.commands.identify import summary_json
+
+    path = tmp_path / "indicated.mcap"
+    write_recording(path, indicated_events)
+    d = summary_json(analyze_recording(path))
+    w = d["wheel"]
+    assert w["phase"] == "fired" and w["orders_not_learned"] == [] and w["orders_from_pressure"]["cycles"] >= 10
+    # the bench is our model: with the whole wheel corrected MFB50 comes back to the bench's truth
+    bench = VirtualBench(cfg, standard_session(fired=[(3000.0, 1.0e5)], seconds=2.5, cranking_cycles=4,
+                                               pressure=True), WHEEL, 11)
+    truth = CycleModel(cfg).run(CycleInputs(speed_rpm=3000.0, intake_pressure_pa=1.0e5, ignition_deg_btdc=30.0))
+    for c in d["cylinders"]:
+        assert "wheel_limited" not in c
+        assert abs(c["mfb50_deg_atdc"] - truth.mfb50_deg_atdc) < 1.0, (c["mfb50_deg_atdc"], truth.mfb50_deg_atdc)
+    assert bench.wheel is not None

@@ -50,9 +50,15 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
             cr = fit_compression_ratio(cfg, om, inputs_from_op(crank[0].op),
                                        measurement=MeasurementOperator(cfg, lam)).compression_ratio
         est, info = learn_wheel_errors(cfg, rec.events, segs, cr, opts)
-        wheel.update(info)
         if est is not None:
             segs3, _ = segment_events(cfg, rec.events, opts, wheel=est)
+            if info.get("phase") == "fired":
+                from ..analysis import complete_wheel_from_pressure
+
+                est, segs3 = complete_wheel_from_pressure(cfg.replace(engine={"compression_ratio": cr}), rec.events,
+                                                          est, info, segs3, opts)
+        wheel.update(info)
+        if est is not None:
             if len(segs3) == len(segs):
                 segs_raw, segs = segs, segs3
             else:  # the corrected pass split the recording differently: use neither
