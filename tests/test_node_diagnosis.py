@@ -93,27 +93,26 @@ def test_diagnosis_records_arrive_in_the_headless_log(on_run):
     first = lines[0]
     assert first["status"] == "ok" and first["error"] is None
     assert first["verdict"] in CAUSES
-    # the shipped recording hides no model effect; its wheel (0.02 deg rms tooth errors, above
-    # a good wheel's 0.015) is learned in the motored phase and named, as `monitor diagnose`
-    # names it for the recording
-    assert first["wheel_learned"] is True and first["verdict"] == "tooth_pitch"
-    assert "wheel learned" in first["findings"][0]["evidence"]
-    assert not any(f["accepted"] for f in first["findings"][1:] if f["cause"] != "tooth_pitch")
+    # the shipped recording hides no model effect; its wheel (0.02 deg rms tooth errors, a
+    # normal production wheel: below 0.05) is learned in the motored phase and corrected
+    # without being named
+    assert first["wheel_learned"] is True and first["verdict"] == "none"
+    assert not any("wheel learned" in f["evidence"] for f in first["findings"])
     # the first EVERY steady fired blocks of the operating point, plus the session's cranking/motored phases
     assert first["block_indices"] == fired_ok[:EVERY] and first["blocks_used"] == EVERY
     assert first["cycles_used"] == EVERY * CYCLES
     assert first["cranking_blocks"] >= 1 and first["motored_blocks"] >= 2
     assert abs(first["mean_speed_rpm"] - 3000.0) < 30.0 and first["operating_point"]["mode"] == "fired"
     causes = [f["cause"] for f in first["findings"]]
-    # one finding per candidate cause, plus the learned wheel's (a second tooth_pitch)
-    model_causes = [f["cause"] for f in first["findings"] if "wheel learned" not in f["evidence"]]
+    # one finding per candidate cause
+    model_causes = [f["cause"] for f in first["findings"]]
     assert set(causes) <= set(CAUSES) and len(model_causes) == len(set(model_causes)) >= 5
     scores = [f["score"] for f in first["findings"]]
     assert all(math.isfinite(v) for v in scores) and scores == sorted(scores, reverse=True)
     for f in first["findings"]:
         assert {"evidence", "residual_rms_before_rad_s", "residual_rms_after_rad_s", "accepted"} <= set(f)
-    # only the learned wheel passed the acceptance level
-    assert [f["cause"] for f in first["findings"] if f["accepted"]] == ["tooth_pitch"]
+    # nothing passed the acceptance level
+    assert [f["cause"] for f in first["findings"] if f["accepted"]] == []
     assert first["wall_time_s"] > 0 and first["latency_s"] >= first["wall_time_s"]
     blocks = {r["block_index"]: r for r in read_rows(log)}
     assert first["t_ns"] == blocks[fired_ok[EVERY - 1]]["t_end_ns"]
@@ -122,10 +121,10 @@ def test_diagnosis_records_arrive_in_the_headless_log(on_run):
     tab = pq.read_table(log / "diagnoses.parquet").to_pylist()
     assert len(tab) == sum(len(r["findings"]) for r in lines)
     assert [t["cause"] for t in tab if t["diagnosis_index"] == 0] == causes
-    assert all(t["verdict"] == "tooth_pitch" for t in tab if t["diagnosis_index"] == 0)
+    assert all(t["verdict"] == "none" for t in tab if t["diagnosis_index"] == 0)
     assert [t["finding_rank"] for t in tab if t["diagnosis_index"] == 0] == list(range(1, len(causes) + 1))
     # the run summary (summary.json of the log too) names the last verdict
-    assert d["last"]["verdict"] == "tooth_pitch" and d["last"]["blocks_used"] == EVERY
+    assert d["last"]["verdict"] == "none" and d["last"]["blocks_used"] == EVERY
     assert json.loads((log / "summary.json").read_text())["run"]["diagnosis"]["ok"] == d["ok"]
 
 
@@ -193,7 +192,7 @@ def test_replay_report_and_cli_flags(on_run):
     d = on_run["summary"]["diagnosis"]
     line = [x for x in text.splitlines() if x.startswith("diagnosis")]
     assert len(line) == 1 and f"every {EVERY} fired blocks: {d['ok']} run ({d['ok']} ok" in line[0]
-    assert "last: verdict tooth_pitch" in line[0]
+    assert "last: verdict none" in line[0]
     p = argparse.ArgumentParser()
     p.add_argument("--speed-trace", action="store_true")
     add_node_arguments(p)
@@ -362,14 +361,14 @@ def _wheel_session(path, tooth_error_deg, runout=1e-4, seed=11):
 
 @pytest.fixture(scope="module")
 def bad_wheel(tmp_path_factory):
-    """A wheel with 0.03 deg rms tooth errors: the learned estimate, the fired phase through
-    the chain with and without the correction."""
+    """A wheel with 0.08 deg rms tooth errors (beyond a production wheel's 0.05): the learned
+    estimate, the fired phase through the chain with and without the correction."""
     from monitor.analysis import learn_wheel_errors, segment_events
     from monitor.signal.chain import SignalOptions
     from replay.mcap_io import read_recording
 
     path = tmp_path_factory.mktemp("wheel") / "bad_wheel.mcap"
-    _wheel_session(path, 0.03)
+    _wheel_session(path, 0.08)
     rec = read_recording(path)
     opts = SignalOptions(cycles_per_block=10, pitch_learning="off")
     segs, _ = segment_events(rec.engine, rec.events, opts)

@@ -64,7 +64,12 @@ CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cyl
 ACCEPT_SCORE = 0.5
 CRANK_ZETA_MAX = 0.2  # most damping of a crankshaft torsional mode the crank-torsion candidate may take
 CRANK_FN_MAX_NYQUIST = 0.75  # a crank mode is named only below this fraction of the tooth-rate Nyquist frequency
-TOOTH_PITCH_MIN_DEG = 0.015
+# A normal wheel is not a finding: production 60-2 trigger wheels have 0.02-0.05 deg rms
+# pitch error and a run-out of the same size; they are learned and corrected without being
+# named. tooth_pitch / runout are for wheels beyond these limits, or for damage (one tooth
+# off the pattern by more than DAMAGED_TOOTH_DEG).
+TOOTH_PITCH_MIN_DEG = 0.05
+DAMAGED_TOOTH_DEG = 0.15
 CR_MIN_DEV_REL = 0.01  # cranking CR off the declared value by more than this is a finding
 HALF_ORDER_SHARE_MIN = 0.25  # cylinder imbalance must gain in the half orders
 # cylinders differing by less than this (rms spread of the per-cylinder m or duration,
@@ -73,10 +78,9 @@ HALF_ORDER_SHARE_MIN = 0.25  # cylinder imbalance must gain in the half orders
 # 0.3-1.2 % spreads of m (scores 0.6-2.0) on recordings without one, while the drawn
 # imbalances (10-15 % of m) were fitted as 5.9-8.1 %
 IMBALANCE_MIN_SPREAD_REL = 0.02
-# a good wheel's first order: 1e-4 mounting run-out plus the first-order part of 0.01 deg rms
-# random pitch errors, which alone reaches 1e-4 (learned on the evaluation's clean and
-# friction recordings: 1.1-2.2e-4); 1.5e-4 named clean recordings run-out
-RUNOUT_MIN_REL = 2.5e-4
+# a production wheel's run-out: 0.05 deg amplitude (8.7e-4 relative first-order speed error);
+# the first-order part of random pitch errors is far below it
+RUNOUT_MIN_REL = math.radians(0.05)
 TORQUE_SIGMA_REL = 0.0025  # dynamometer torque: a class-0.1 torque flange with margin
 TORQUE_SIGMA_MIN_NM = 0.2
 

@@ -50,10 +50,12 @@ def draw_effect(cause: str, rng: random.Random) -> dict:
         return {"spread_form_factor": rng.uniform(0.1, 0.15), "spread_duration": rng.uniform(0.04, 0.08)}
     if cause == "misfire":
         return {"misfire_every": rng.randint(8, 12), "misfire_cylinder": rng.randint(1, 4)}
+    # wheel causes beyond a production wheel (0.05 deg rms pitch, 0.05 deg run-out: a normal
+    # wheel is no finding)
     if cause == "tooth_pitch":
-        return {"tooth_error_deg": rng.uniform(0.02, 0.04)}
+        return {"tooth_error_deg": rng.uniform(0.07, 0.12)}
     if cause == "runout":
-        return {"runout": rng.uniform(3e-4, 6e-4), "runout_phase_deg": rng.uniform(0, 360)}
+        return {"runout": rng.uniform(1.2e-3, 2.5e-3), "runout_phase_deg": rng.uniform(0, 360)}
     if cause == "load_ripple":
         return {"load_ripple_nm": rng.uniform(6, 12), "load_ripple_hz": rng.uniform(25, 60)}
     if cause == "heat_transfer":

@@ -103,10 +103,14 @@ def learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
 
     from . import engine as E
 
-    pitch = float(np.sqrt(np.mean(np.asarray(est.pitch_error_deg, dtype=float) ** 2)))
+    pe = np.asarray(est.pitch_error_deg, dtype=float)
+    pitch = float(np.sqrt(np.mean(pe ** 2)))
     runout = float(est.runout_rel)
     runout_rms_deg = math.degrees(runout) / math.sqrt(2.0)
-    rp = pitch / E.TOOTH_PITCH_MIN_DEG
+    # beyond a production wheel's pitch error, or one tooth far out of the pattern (damage)
+    dev = np.abs(pe - np.median(pe))
+    worst = int(np.argmax(dev))
+    rp = max(pitch / E.TOOTH_PITCH_MIN_DEG, float(dev[worst]) / E.DAMAGED_TOOTH_DEG)
     # a run-out (eccentric wheel) is a dominant first order: above its limit and larger, in
     # tooth-angle rms, than the rest of the pattern; random pitch errors carry a first order
     # of their own (2/57 of their variance) that may pass the limit alone
@@ -121,9 +125,9 @@ def learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
     over = {c: v for c, v, r in (("tooth_pitch", pitch, rp), ("runout", runout_rms_deg, rr)) if r > 1.0}
     cause = max(over, key=over.get)
     f = E.Finding(cause, float(score),
-                  f"wheel learned in the motored phase ({est.revolutions} revolutions): pitch error {pitch:.3g} deg "
-                  f"rms (limit of a good wheel {E.TOOTH_PITCH_MIN_DEG:g}), run-out {runout:.3g} "
-                  f"(limit {E.RUNOUT_MIN_REL:g})",
+                  f"wheel learned ({est.revolutions} revolutions): pitch error {pitch:.3g} deg rms (limit of a "
+                  f"production wheel {E.TOOTH_PITCH_MIN_DEG:g}), tooth {worst} {dev[worst]:.3g} deg off the pattern "
+                  f"(damage above {E.DAMAGED_TOOTH_DEG:g}), run-out {runout:.3g} (limit {E.RUNOUT_MIN_REL:.3g})",
                   "tooth-pitch and run-out pattern learned in the motored phase, applied to the fired data",
                   raw["rms_rad_s"], res["residual_rms_base_rad_s"], raw["parameters"],
                   res["base_parameters"] | {"tooth_rms_deg": pitch, "runout_rel": runout},
