@@ -47,7 +47,7 @@ def _available() -> dict[str, object]:
 
 
 #: commands whose run ends cleanly on SIGTERM / SIGHUP (as on Ctrl-C)
-CLEAN_SHUTDOWN = frozenset({"simulate", "bench", "replay", "live", "batch", "import-daq"})
+CLEAN_SHUTDOWN = frozenset({"simulate", "bench", "replay", "live", "batch", "import-daq", "identify", "diagnose"})
 
 
 class UsageError(SystemExit):

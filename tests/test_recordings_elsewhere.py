@@ -298,3 +298,24 @@ def test_wheel_orders_left_out_while_firing_come_from_the_pressure_channel(cfg, 
         assert "wheel_limited" not in c
         assert abs(c["mfb50_deg_atdc"] - truth.mfb50_deg_atdc) < 1.0, (c["mfb50_deg_atdc"], truth.mfb50_deg_atdc)
     assert bench.wheel is not None
+
+
+def test_bad_values_below_the_cli_are_clear_errors(cfg):
+    from monitor.bench.session import SessionError, cycles_for_seconds
+    from monitor.engine.cylinder import ModelOptions
+
+    for bad in (float("inf"), float("nan"), 0.0, -1.0):
+        with pytest.raises(SessionError, match="speed_rpm"):
+            cycles_for_seconds(1.0, bad)
+    for bad in (0.0, -0.5, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="step_deg"):
+            CycleModel(cfg, ModelOptions(step_deg=bad))
+
+
+def test_diagnose_refuses_a_plot_path_that_is_a_file_before_the_work(tmp_path, capsys):
+    from monitor.cli import main
+
+    f = tmp_path / "plots.png"
+    f.write_text("x")
+    assert main(["diagnose", str(tmp_path / "missing.mcap"), "--plots", str(f)]) == 2
+    assert "--plots" in capsys.readouterr().err

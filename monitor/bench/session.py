@@ -173,6 +173,8 @@ def cycles_for_seconds(seconds: float, speed_rpm: float) -> int:
     """Engine cycles (720 deg) in ``seconds`` at ``speed_rpm`` (at least 1)."""
     if not (math.isfinite(seconds) and seconds > 0):
         raise SessionError(f"seconds must be > 0, got {seconds!r}")
+    if not (math.isfinite(speed_rpm) and speed_rpm > 0):
+        raise SessionError(f"speed_rpm must be a finite number > 0, got {speed_rpm!r}")
     return max(1, int(round(seconds * speed_rpm / 120.0)))
 
 

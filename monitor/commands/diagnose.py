@@ -19,8 +19,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from monitor.diagnose.run import diagnose_recording, public_json
 
+    import os
+
     from monitor.analysis import NothingIdentifiable
 
+    if args.plots is not None:  # before the work: a diagnosis must not end on a bad plot path
+        d = os.path.abspath(args.plots)
+        if os.path.exists(d) and not os.path.isdir(d):
+            raise ValueError(f"--plots {args.plots}: exists and is not a directory")
+        parent = d if os.path.isdir(d) else os.path.dirname(d)
+        if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
+            raise ValueError(f"--plots {args.plots}: cannot be created or written ({parent} is not a writable directory)")
     try:
         res = diagnose_recording(args.recording, cycles_per_block=args.cycles_per_block, plots_dir=args.plots,
                                  wheel_mode=args.wheel_mode)

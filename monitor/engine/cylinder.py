@@ -570,7 +570,10 @@ class CycleModel:
     def __init__(self, cfg: EngineConfig, options: ModelOptions | None = None):
         self.cfg = cfg
         self.options = options or ModelOptions()
-        inv = 1.0 / self.options.step_deg
+        st = self.options.step_deg
+        if isinstance(st, bool) or not isinstance(st, (int, float)) or not math.isfinite(st) or st <= 0:
+            raise ValueError(f"step_deg must be a finite number > 0 that divides 1 deg, got {st!r}")
+        inv = 1.0 / st
         if abs(inv - round(inv)) > 1e-9 or self.options.step_deg > 1.0:
             raise ValueError(f"step_deg must divide 1 deg exactly (e.g. 1, 0.5, 0.25), got {self.options.step_deg}")
         self._tables: dict[float, object] = {}
