@@ -49,7 +49,7 @@ def _make(folder: Path, n: int, cylinders: int | None) -> list[Path]:
         m0, d0 = fired_start_values(cfg, CycleInputs(speed_rpm=rpm, ignition_deg_btdc=ign))
         params = [(m0 * a, d0 * b, c) for a, b, c in (FACTORS * 2)[:ncyl]]
         p = folder / f"rec{i:02d}.mcap"
-        synthetic_recording(p, speed_rpm=rpm, load_torque_nm=load, ignition_deg_btdc=ign, cylinders=cylinders,
+        synthetic_recording(p, speed_rpm=rpm, load_torque_nm="model", ignition_deg_btdc=ign, cylinders=cylinders,
                             parameters=params, seed=i + 1, cfg=cfg)
         paths.append(p)
     return paths

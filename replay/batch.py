@@ -328,7 +328,8 @@ def diagnose_task(path: str, target: str = DEFAULT_DIAGNOSE_TARGET) -> dict:
 # a tiny synthetic recording (warm-up, tests, benchmark)
 
 
-def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0, load_torque_nm: float | None = 50.0,
+def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0,
+                        load_torque_nm: float | str | None = "model",
                         ignition_deg_btdc: float = 35.0, lambda_: float = 1.0, cylinders: int | None = None,
                         n_cycles: float = 22.0, jitter_s: float = 5e-9, seed: int = 1,
                         parameters: Sequence[tuple[float, float, float]] | None = None, cfg=None) -> dict:
@@ -338,7 +339,11 @@ def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0, l
     ``cylinders``: use a 1..4-cylinder variant of the engine (first cylinders, their TDCs) to make
     the fit cheap. ``parameters``: per-cylinder (m, duration_deg, cf_heat); default the start
     values of the speed fit (Bonatesta/Lindstrom correlations, CF 1). Returns the truth
-    ``{"parameters": [...], "speed_rpm": ...}`` (not written to the file).
+    ``{"parameters": [...], "speed_rpm": ..., "load_torque_nm": ...}`` (not written to the file).
+    ``load_torque_nm``: the measured mean load torque the recording reports: ``"model"`` (the
+    torque that balances the model's cycle, what a dynamometer would measure on this engine),
+    None (not measured) or a number (as given: a torque the trace does not have pulls the
+    speed fit, which uses it).
     """
     import numpy as np
 
@@ -362,7 +367,12 @@ def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0, l
     if parameters is None:
         m0, d0 = fired_start_values(cfg, op)
         parameters = [(m0, d0, 1.0)] * cfg.engine.cylinders
-    omega = np.asarray(SpeedModel(cfg, op).omega(list(parameters)))
+    crank = SpeedModel(cfg, op).omega(list(parameters), return_all=True)
+    omega = np.asarray(crank.omega_rad_s)
+    if isinstance(load_torque_nm, str):
+        if load_torque_nm != "model":
+            raise BatchInputError(f"load_torque_nm must be 'model', None or a number, got {load_torque_nm!r}")
+        load_torque_nm = float(crank.load_torque_nm)
     syn = synthesize_edges(cfg, PeriodicSpeed(omega), n_cycles=n_cycles, jitter_s=jitter_s, seed=seed)
     with RecordingWriter(path) as w:
         w.write_engine_config(cfg, 0)
@@ -371,7 +381,7 @@ def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0, l
         for b in syn.batches:
             w.write_edges(b)
     return {"parameters": [tuple(map(float, p)) for p in parameters], "speed_rpm": float(speed_rpm),
-            "cylinders": cfg.engine.cylinders}
+            "cylinders": cfg.engine.cylinders, "load_torque_nm": load_torque_nm}
 
 
 # ------------------------------------------------------------------------------------------------

@@ -25,10 +25,10 @@ import pytest
 
 from replay import batch as B
 
-OPS = [  # speed_rpm, load_torque_nm, ignition_deg_btdc
-    (2500.0, 30.0, 30.0),
-    (3000.0, 50.0, 35.0),
-    (3500.0, 70.0, 35.0),
+OPS = [  # speed_rpm, ignition_deg_btdc (each recording reports its model's balancing load torque)
+    (2500.0, 30.0),
+    (3000.0, 35.0),
+    (3500.0, 35.0),
 ]
 NO_DIAG = B.BatchOptions(diagnose=False)
 
@@ -105,10 +105,11 @@ def _assert_loopback_only(pids):
 def recs(tmp_path_factory):
     d = tmp_path_factory.mktemp("recs")
     truth = {}
-    for i, (rpm, load, ign) in enumerate(OPS):
+    for i, (rpm, ign) in enumerate(OPS):
         p = d / f"op{i}.mcap"
-        truth[str(p.resolve())] = B.synthetic_recording(p, speed_rpm=rpm, load_torque_nm=load, ignition_deg_btdc=ign,
-                                                        cylinders=1) | {"load": load, "ignition": ign}
+        # the recording reports the torque its model trace balances (a dynamometer's reading)
+        t = B.synthetic_recording(p, speed_rpm=rpm, load_torque_nm="model", ignition_deg_btdc=ign, cylinders=1)
+        truth[str(p.resolve())] = t | {"load": t["load_torque_nm"], "ignition": ign}
     bad = d / "corrupt.mcap"
     bad.write_bytes(np.random.default_rng(7).bytes(4000))
     return d, truth

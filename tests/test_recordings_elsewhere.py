@@ -319,3 +319,27 @@ def test_diagnose_refuses_a_plot_path_that_is_a_file_before_the_work(tmp_path, c
     f.write_text("x")
     assert main(["diagnose", str(tmp_path / "missing.mcap"), "--plots", str(f)]) == 2
     assert "--plots" in capsys.readouterr().err
+
+
+def test_default_bench_recording_is_like_one_from_elsewhere_and_identifies(tmp_path, capsys):
+    # before: `monitor bench` (3 cranking cycles, a perfect wheel) wrote a recording on which
+    # `monitor identify` printed an empty result and exited 0
+    import json
+
+    from monitor.cli import main
+
+    out = tmp_path / "default.mcap"
+    assert main(["bench", "--out", str(out), "--seconds", "2"]) == 0
+    capsys.readouterr()
+    assert main(["identify", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["compression_ratio_from_cranking"] is True
+    assert d["wheel"]["learned"] and d["wheel"]["phase"] == "fired"  # no motored phase by default
+    assert d["wheel"]["tooth_error_rms_deg"] > 0.02  # the production wheel it was given
+    assert len(d["cylinders"]) == 4
+    # and the perfect wheel on request
+    out2 = tmp_path / "perfect.mcap"
+    assert main(["bench", "--out", str(out2), "--seconds", "2", "--perfect-wheel"]) == 0
+    capsys.readouterr()
+    assert main(["identify", str(out2), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["wheel"]["tooth_error_rms_deg"] < 0.01

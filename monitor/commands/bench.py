@@ -4,6 +4,10 @@ A session: a cranking phase (starter, ``--cranking-rpm``), an optional motored p
 (dynamometer-driven, ``--motored-rpm``), then one fired phase per ``--speed-rpm`` value at
 intake pressure ``--load`` (bar absolute; 1.0 = wide open throttle), each held for
 ``--seconds`` of engine time, with ``--ramp-cycles`` cycles of transition in between.
+
+By default the bench makes what a bench elsewhere records: 6 cranking cycles (about 3 s at
+250 rpm), no motored phase, and a normal production wheel (``DEFAULT_WHEEL``: 0.03 deg rms
+pitch error, 0.04 deg run-out) unless ``--perfect-wheel`` or the wheel effects are given.
 """
 from __future__ import annotations
 
@@ -11,6 +15,10 @@ import argparse
 import os
 import sys
 import time
+
+
+#: the wheel of a default bench recording: a normal production wheel
+DEFAULT_WHEEL = {"tooth_error_deg": 0.03, "runout": 7.0e-4}
 
 
 def _epilog() -> str:
@@ -59,8 +67,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lambda", dest="lambda_", type=number(0.7, 1.5), default=1.0,
                    help="air-fuel equivalence ratio (default 1)")
     p.add_argument("--cranking-rpm", type=rpm_or_off, default=250.0, help="cranking speed [rpm]; 0 = no cranking phase")
-    p.add_argument("--cranking-cycles", type=number(1, 1000, integer=True), default=3,
-                   help="cranking cycles (default 3)")
+    p.add_argument("--cranking-cycles", type=number(1, 1000, integer=True), default=6,
+                   help="cranking cycles (default 6, about 3 s at 250 rpm)")
+    p.add_argument("--perfect-wheel", action="store_true",
+                   help="no tooth-pitch or run-out error (default: a production wheel, 0.03 deg rms pitch "
+                        "and 0.04 deg run-out, unless --effect tooth_error_deg/runout are given)")
     p.add_argument("--motored-rpm", type=rpm_or_off, default=0.0,
                    help="motored (wheel-learning) phase speed [rpm]; 0 = none")
     p.add_argument("--motored-seconds", type=secs, default=2.0, help="engine time of the motored phase [s]")
@@ -152,6 +163,10 @@ def run(args: argparse.Namespace) -> int:
     if len(loads) == 1:
         loads = loads * len(speeds)
     effects = Effects.from_any(args.effect)
+    if not args.perfect_wheel:
+        given = effects.as_dict()
+        effects = Effects.from_any({**{k: v for k, v in DEFAULT_WHEEL.items() if k not in given
+                                       and not ({"tooth_error_deg", "runout"} & set(given))}, **given})
     cfg = load_engine(args.engine)
     spec = standard_session(fired=[(s, l * 1e5) for s, l in zip(speeds, loads)], seconds=args.seconds,
                             cranking_rpm=args.cranking_rpm or None, cranking_cycles=args.cranking_cycles,
