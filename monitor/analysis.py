@@ -434,6 +434,9 @@ def data_quality(rec, chain: SignalChain) -> dict:
 
 #: fewest pressure cycles of one cylinder to learn the wheel's unlearned orders from them
 PRESSURE_WHEEL_MIN_CYCLES = 10
+#: a pressure cycle whose peak is below this fraction of the median peak is not burning
+#: (a fired SI cycle's peak is 3-5x the motored one; cycle-to-cycle scatter is 5-15 %)
+MISFIRE_PEAK_FRACTION = 0.6
 
 
 def _relative_orders(om: np.ndarray, orders) -> np.ndarray:
@@ -473,6 +476,10 @@ def pressure_wheel_orders(cfg: EngineConfig, seg: Segment, om: np.ndarray, lam: 
     if not by_cyl:
         return None
     k, pcs = max(by_cyl.items(), key=lambda kv: len(kv[1]))
+    # the burning cycles only (as the speed trace, ``identification_block``): a misfiring
+    # or partly burning cycle's peak is far below the others'
+    peaks = np.array([np.max(p.pressure_pa) for p in pcs])
+    pcs = [p for p, pk in zip(pcs, peaks) if pk >= MISFIRE_PEAK_FRACTION * np.median(peaks)]
     if len(pcs) < PRESSURE_WHEEL_MIN_CYCLES:
         return None
     n = min(len(p.pressure_pa) for p in pcs)
@@ -495,7 +502,7 @@ def pressure_wheel_orders(cfg: EngineConfig, seg: Segment, om: np.ndarray, lam: 
     pred = simulate_crank(cfg, np.vstack([p720] * cfg.engine.cylinders), cycle_mean_speed_rpm(om))
     z = _relative_orders(om, orders) - _relative_orders(MeasurementOperator(cfg, lam)(pred.omega_rad_s), orders)
     return {"orders": list(orders), "z_rel": [[float(c.real), float(c.imag)] for c in z], "cylinder": k,
-            "cycles": len(pcs), "offset_pa": offset}
+            "cycles": len(pcs), "cycles_not_burning": int(len(peaks) - len(pcs)), "offset_pa": offset}
 
 
 def add_wheel_orders(cfg: EngineConfig, est, orders_z: dict):

@@ -343,3 +343,19 @@ def test_default_bench_recording_is_like_one_from_elsewhere_and_identifies(tmp_p
     capsys.readouterr()
     assert main(["identify", str(out2), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["wheel"]["tooth_error_rms_deg"] < 0.01
+
+
+def test_combustion_efficiency_is_an_engine_file_key(cfg, tmp_path):
+    from monitor.engine.config import EngineConfigError
+
+    assert cfg.model.combustion_efficiency == 1.0  # the bench's truth: complete combustion
+    c95 = cfg.replace(model={"combustion_efficiency": 0.95})
+    full = CycleModel(cfg).run(CycleInputs(speed_rpm=3000.0))
+    part = CycleModel(c95).run(CycleInputs(speed_rpm=3000.0))
+    assert part.imep_gross_pa < 0.97 * full.imep_gross_pa
+    # an explicit input wins over the engine file
+    same = CycleModel(c95).run(CycleInputs(speed_rpm=3000.0, combustion_efficiency=1.0))
+    assert same.imep_gross_pa == pytest.approx(full.imep_gross_pa, rel=1e-9)
+    for bad in (0.3, 1.2):
+        with pytest.raises(EngineConfigError, match="combustion_efficiency"):
+            cfg.replace(model={"combustion_efficiency": bad})

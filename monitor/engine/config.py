@@ -236,6 +236,9 @@ class ModelTable:
     bonatesta_residual_coeff: float = 1.28
     chang_scale: float = 3.4
     ignition_delay_deg: float = 8.0
+    # fraction of the trapped charge that burns (Heywood 1988, sec. 3.5: 0.95-0.98 for lean to
+    # stoichiometric SI engines); 1 = complete combustion, the bench's truth
+    combustion_efficiency: float = 1.0
     crevice_volume_fraction: float = 0.015
     ring_gap_area_mm2: float = 0.08
     intake_discharge_coeff_max: float = 0.7
@@ -484,6 +487,8 @@ def _check_physics(cfg: EngineConfig) -> None:
     _positive("model.chang_scale", md.chang_scale)
     if not 0.0 <= md.crevice_volume_fraction < 0.2:
         raise EngineConfigError("model.crevice_volume_fraction", "must be in [0, 0.2)")
+    if not (isinstance(md.combustion_efficiency, (int, float)) and 0.5 <= md.combustion_efficiency <= 1.0):
+        raise EngineConfigError("model.combustion_efficiency", f"must be in [0.5, 1], got {md.combustion_efficiency!r}")
 
 
 def engine_from_dict(raw: dict[str, Any], source: str = "<dict>") -> EngineConfig:

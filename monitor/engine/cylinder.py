@@ -471,7 +471,8 @@ class CycleInputs:
     ``soc_deg_atdc`` None: ignition + ``model.ignition_delay_deg``.
     ``combustion_efficiency``: the fraction of the trapped charge that burns (the Wiebe
     law x_b times it); the rest leaves unburned at exhaust valve opening (Heywood 1988,
-    sec. 3.5: 0.95-0.98 for lean to stoichiometric SI engines).
+    sec. 3.5: 0.95-0.98 for lean to stoichiometric SI engines); None:
+    ``model.combustion_efficiency`` of the engine file.
     """
 
     speed_rpm: float = 3000.0
@@ -486,7 +487,7 @@ class CycleInputs:
     compression_ratio: float | None = None
     exhaust_pressure_pa: float | None = None
     fired: bool = True
-    combustion_efficiency: float = 1.0
+    combustion_efficiency: float | None = None
 
     def validate(self) -> None:
         checks = [
@@ -499,7 +500,8 @@ class CycleInputs:
             (self.duration_deg is None or 5.0 <= self.duration_deg <= 200.0, f"duration_deg must be in [5, 200], got {self.duration_deg}"),
             (0.0 < self.cf_heat <= 10.0, f"cf_heat must be in (0, 10], got {self.cf_heat}"),
             (self.compression_ratio is None or 2.0 < self.compression_ratio < 30.0, f"compression_ratio must be in (2, 30), got {self.compression_ratio}"),
-            (0.5 <= self.combustion_efficiency <= 1.0, f"combustion_efficiency must be in [0.5, 1], got {self.combustion_efficiency}"),
+            (self.combustion_efficiency is None or 0.5 <= self.combustion_efficiency <= 1.0,
+             f"combustion_efficiency must be in [0.5, 1], got {self.combustion_efficiency}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -627,8 +629,13 @@ class CycleModel:
         par[P_NPOLY] = opt.n_poly_motored
         par[P_Y0] = min(0.5, (m + 1.0) * opt.burned_zone_start_steps * opt.step_deg / dur)
         par[P_LHV] = tab.lower_heating_value_j_kg
-        par[P_COMBUST] = inp.combustion_efficiency if inp.fired else 0.0
+        par[P_COMBUST] = self.combustion_efficiency(inp) if inp.fired else 0.0
         return par
+
+    def combustion_efficiency(self, inp: CycleInputs) -> float:
+        """The combustion efficiency of this cycle: the input's, else the engine file's."""
+        eta = inp.combustion_efficiency
+        return float(self.cfg.model.combustion_efficiency if eta is None else eta)
 
     def initial_ivc_state(self, inp: CycleInputs, geom: Geometry, tab, residual_fraction: float = 0.05,
                           temperature_k: float | None = None) -> np.ndarray:
@@ -737,7 +744,7 @@ class CycleModel:
             y = np.clip((a_rel - soc) / dur, 0.0, 1.0)
             a = self.cfg.model.wiebe_a
             rate = np.where((y > 0) & (y < 1), a * (m + 1) / dur * y**m * np.exp(-a * y ** (m + 1)), 0.0)
-            rate = rate * inp.combustion_efficiency * fuel_mass * tab.lower_heating_value_j_kg
+            rate = rate * self.combustion_efficiency(inp) * fuel_mass * tab.lower_heating_value_j_kg
         heat_loss = _cyclic_rate(rec[R_DQW, keep], idx[keep])
         # IMEP: gross over -180..180 (cycle frame 540..900), net over the full cycle
         w_rec = rec[R_W]
