@@ -10,7 +10,8 @@ mean speed (``simulate_crank``; the load torque balancing the cycle). Structure 
 a change of cylinder k's parameters only re-simulates cylinder k, so the Jacobian
 costs one cylinder run (plus one crank solve, ~1 ms) per parameter instead of a full
 engine simulation. Start values and bounds come from the correlations (Bonatesta,
-Lindstrom) unless given: m and CF +-40 %, duration +-10 % (the paper's defaults).
+Lindstrom) unless given: m, duration and CF +-40 % (the paper: duration +-10 %; see
+``DEFAULT_REL_BOUNDS``).
 """
 from __future__ import annotations
 
@@ -44,7 +45,11 @@ def smoothed_trace_dof(smoothing_lambda: float) -> float:
 
     lam = max(float(smoothing_lambda), 0.0)
     return float(np.sum(_weights(720) / (1.0 + lam * penalty_eigenvalues(720, 1.0)))) if lam > 0 else 720.0
-DEFAULT_REL_BOUNDS = {"form_factor": 0.4, "duration_deg": 0.1, "cf_heat": 0.4}
+# the box around the correlations' start values: the paper's m and CF +-40 %; its duration
+# +-10 % pinned every fit on data the model did not make (Lindstrom gives 86 deg at 2800 rpm WOT
+# where the foreign bench burns in 61: measured, MFB50 3.3-3.8 deg late on its bound), so the
+# duration gets the same +-40 % (foreign bench, identify: MFB50 within +-3 deg instead of +1..+5)
+DEFAULT_REL_BOUNDS = {"form_factor": 0.4, "duration_deg": 0.4, "cf_heat": 0.4}
 _IVC_IDX = [S_MU, S_TU, S_XR]  # the IVC state components the periodic iteration carries
 
 
