@@ -170,3 +170,27 @@ def test_all_files_sweep(cfg):
     assert per_folder["Group 14/E0/E0NoLoad"] == {"57"}
     assert per_folder["Group 14/EngineOff"] == {"58"}
     assert per_folder["Data/Training Set"] == {"58"}
+
+
+def test_one_short_record_identifies_through_the_cli(tmp_path, capsys):
+    """Issue 16's first step: one 0.5 s E0 full-load record (11 cycles, less than a 20-cycle
+    block) gives a per-cylinder result from pressure and from speed (before: no block, an
+    empty result with exit 0). The quality of the speed result is not asserted here: the
+    weak-tooth intervals are still in the product path's trace (see the README)."""
+    import json
+
+    from monitor.cli import main
+
+    out = tmp_path / "e0full1.mcap"
+    src = G14 / "E0" / "E0FullLoad" / "E0FULLOAD1.txt.gz"
+    assert main(["import-daq", str(src), "--out", str(out), "--wheel-column", "2", "--pressure-column", "3"]) == 0
+    for source in ("pressure", "speed"):
+        capsys.readouterr()
+        assert main(["identify", str(out), "--source", source, "--json"]) == 0
+        d = json.loads(capsys.readouterr().out)
+        fired = d["segments_fired"][d["steady_segment"]]
+        assert fired["cycles"] >= 9
+        if source == "speed":
+            assert len(d["cylinders"]) == 1 and d["cylinders"][0]["imep_pa"] > 0
+        else:
+            assert set(d["pressure"]) == {"1"} and d["pressure"]["1"]["form_factor"] > 0
