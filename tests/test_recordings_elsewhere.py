@@ -359,3 +359,16 @@ def test_combustion_efficiency_is_an_engine_file_key(cfg, tmp_path):
     for bad in (0.3, 1.2):
         with pytest.raises(EngineConfigError, match="combustion_efficiency"):
             cfg.replace(model={"combustion_efficiency": bad})
+
+
+def test_closed_heat_transfer_correlation_is_an_engine_file_choice(cfg):
+    from monitor.engine.config import EngineConfigError
+
+    assert cfg.model.closed_heat_transfer == "chang"  # the seed paper's eq. 14
+    ch = CycleModel(cfg).run(CycleInputs(speed_rpm=3000.0))
+    wo = CycleModel(cfg.replace(model={"closed_heat_transfer": "woschni"})).run(CycleInputs(speed_rpm=3000.0))
+    q = lambda r: float(np.sum(r.heat_loss_rate_j_deg))  # noqa: E731
+    # Woschni's full combustion term (Chang keeps a sixth of it) loses more heat while burning
+    assert q(wo) > 1.05 * q(ch) and wo.imep_gross_pa < ch.imep_gross_pa
+    with pytest.raises(EngineConfigError, match="closed_heat_transfer"):
+        cfg.replace(model={"closed_heat_transfer": "annand"})

@@ -239,6 +239,9 @@ class ModelTable:
     # fraction of the trapped charge that burns (Heywood 1988, sec. 3.5: 0.95-0.98 for lean to
     # stoichiometric SI engines); 1 = complete combustion, the bench's truth
     combustion_efficiency: float = 1.0
+    # closed-part heat transfer: "chang" (the seed paper's eq. 14, Chang et al. 2004) or
+    # "woschni" (Woschni 1967, with its combustion term); the gas exchange uses Woschni
+    closed_heat_transfer: str = "chang"
     crevice_volume_fraction: float = 0.015
     ring_gap_area_mm2: float = 0.08
     intake_discharge_coeff_max: float = 0.7
@@ -487,6 +490,8 @@ def _check_physics(cfg: EngineConfig) -> None:
     _positive("model.chang_scale", md.chang_scale)
     if not 0.0 <= md.crevice_volume_fraction < 0.2:
         raise EngineConfigError("model.crevice_volume_fraction", "must be in [0, 0.2)")
+    if md.closed_heat_transfer not in ("chang", "woschni"):
+        raise EngineConfigError("model.closed_heat_transfer", f"must be 'chang' or 'woschni', got {md.closed_heat_transfer!r}")
     if not (isinstance(md.combustion_efficiency, (int, float)) and 0.5 <= md.combustion_efficiency <= 1.0):
         raise EngineConfigError("model.combustion_efficiency", f"must be in [0.5, 1], got {md.combustion_efficiency!r}")
 

@@ -50,7 +50,8 @@ from . import combustion as comb
 from .config import EngineConfig
 from .flows import orifice_mass_flow_kg_s, valve_effective_area_m2, valve_lift_m
 from .geometry import Geometry, chamber_height_m, dvolume_dphi_m3, volume_m3
-from .heat_transfer import chang_htc_w_m2k, woschni_htc_w_m2k
+from .heat_transfer import (WOSCHNI_C1_HIGH_PRESSURE, WOSCHNI_C2_SI, chang_htc_w_m2k,
+                            woschni_htc_w_m2k)
 from .properties import burned_props, build_gas_tables, fresh_props, products_props
 
 DEG = math.pi / 180.0
@@ -141,15 +142,20 @@ def _deriv_closed(par, meta, fresh, prods, burned, theta, y, dy, p_guess):
         ub = rb = ub_t = ub_p = rb_t = rb_p = hb = vb = 0.0
     vu = v - vb
     m_tot = mu + mb
-    # ---- heat transfer (Chang, closed part) ----
+    # ---- heat transfer (closed part: Chang, P_HT = 1, or Woschni 1967, P_HT = 2) ----
     q_u = 0.0
     q_b = 0.0
     if par[P_HT] > 0.0:
         t_bulk = p * v / (mu * ru + mb * rb)
         p_mot = par[P_REF_P] * (par[P_REF_V] / v) ** par[P_NPOLY]
         burning = theta >= par[P_SOC] and par[P_COMBUST] > 0.0
-        hcoef = par[P_CF] * chang_htc_w_m2k(v / par[P_AP], par[P_BORE], p, t_bulk, par[P_CM], burning, par[P_VD],
-                                           par[P_REF_T], par[P_REF_P], par[P_REF_V], p_mot, par[P_CHANG])
+        if par[P_HT] > 1.5:
+            hcoef = par[P_CF] * woschni_htc_w_m2k(par[P_BORE], p, t_bulk, par[P_CM], WOSCHNI_C1_HIGH_PRESSURE,
+                                                  WOSCHNI_C2_SI if burning else 0.0, par[P_VD], par[P_REF_T],
+                                                  par[P_REF_P], par[P_REF_V], p_mot)
+        else:
+            hcoef = par[P_CF] * chang_htc_w_m2k(v / par[P_AP], par[P_BORE], p, t_bulk, par[P_CM], burning, par[P_VD],
+                                               par[P_REF_T], par[P_REF_P], par[P_REF_V], p_mot, par[P_CHANG])
         a_sum, at_sum = _wall_sum(par, theta)
         q_u = hcoef * (vu / v) * (a_sum * tu - at_sum) * dt_dth
         if two:
@@ -625,7 +631,7 @@ class CycleModel:
         par[P_CDEX] = md.exhaust_discharge_coeff_max
         par[P_NIN] = v.intake_per_cylinder
         par[P_NEX] = v.exhaust_per_cylinder
-        par[P_HT] = 1.0 if opt.heat_transfer else 0.0
+        par[P_HT] = (2.0 if md.closed_heat_transfer == "woschni" else 1.0) if opt.heat_transfer else 0.0
         par[P_NPOLY] = opt.n_poly_motored
         par[P_Y0] = min(0.5, (m + 1.0) * opt.burned_zone_start_steps * opt.step_deg / dur)
         par[P_LHV] = tab.lower_heating_value_j_kg
