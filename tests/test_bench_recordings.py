@@ -256,7 +256,8 @@ def test_cli_bench_writes_a_recording(tmp_path, capsys):
 
     out = tmp_path / "cli.mcap"
     rc = main(["bench", "--out", str(out), "--seconds", "0.12", "--cranking-rpm", "0", "--speed-rpm", "3000",
-               "--load", "0.8", "--effect", "jitter_ns=10", "--effect", "runout=1e-4", "--seed", "4", "--pressure"])
+               "--load", "0.8", "--effect", "jitter_ns=10", "--effect", "runout=1e-4", "--seed", "4", "--pressure",
+               "--ideal"])
     assert rc == 0
     cap = capsys.readouterr()
     assert "wrote" in cap.out and "bench: cycle" in cap.err

@@ -329,7 +329,7 @@ def test_default_bench_recording_is_like_one_from_elsewhere_and_identifies(tmp_p
     from monitor.cli import main
 
     out = tmp_path / "default.mcap"
-    assert main(["bench", "--out", str(out), "--seconds", "2"]) == 0
+    assert main(["bench", "--out", str(out), "--seconds", "4"]) == 0
     capsys.readouterr()
     assert main(["identify", str(out), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
@@ -337,6 +337,12 @@ def test_default_bench_recording_is_like_one_from_elsewhere_and_identifies(tmp_p
     assert d["wheel"]["learned"] and d["wheel"]["phase"] == "fired"  # no motored phase by default
     assert d["wheel"]["tooth_error_rms_deg"] > 0.02  # the production wheel it was given
     assert len(d["cylinders"]) == 4
+    # and its diagnosis: a production wheel and the usual imperfections are no finding
+    # (before: tooth_pitch; then, with the wheel's orders 2 and 4 left uncorrected, torsion
+    # at a score of 1e5, until those orders were left free in every diagnosis fit)
+    assert main(["diagnose", str(out), "--json"]) == 0
+    dg = json.loads(capsys.readouterr().out)
+    assert dg["verdict"] == "none", [(f["cause"], round(f["score"], 2)) for f in dg["findings"][:4]]
     # and the perfect wheel on request
     out2 = tmp_path / "perfect.mcap"
     assert main(["bench", "--out", str(out2), "--seconds", "2", "--perfect-wheel"]) == 0

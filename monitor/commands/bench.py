@@ -7,7 +7,8 @@ intake pressure ``--load`` (bar absolute; 1.0 = wide open throttle), each held f
 
 By default the bench makes what a bench elsewhere records: 6 cranking cycles (about 3 s at
 250 rpm), no motored phase, and a normal production wheel (``DEFAULT_WHEEL``: 0.03 deg rms
-pitch error, 0.04 deg run-out) unless ``--perfect-wheel`` or the wheel effects are given.
+pitch error, 0.04 deg run-out) unless ``--perfect-wheel`` or the wheel effects are given, 10 ns
+of timer jitter and 3 % cycle-to-cycle variation of the form factor (``--ideal``: none of these).
 """
 from __future__ import annotations
 
@@ -19,6 +20,9 @@ import time
 
 #: the wheel of a default bench recording: a normal production wheel
 DEFAULT_WHEEL = {"tooth_error_deg": 0.03, "runout": 7.0e-4}
+#: and what every real bench has (the evaluation's usual imperfections): timer jitter and
+#: cycle-to-cycle variation of the combustion
+DEFAULT_IMPERFECTIONS = {"jitter_ns": 10.0, "cov_form_factor": 0.03}
 
 
 def _epilog() -> str:
@@ -69,6 +73,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cranking-rpm", type=rpm_or_off, default=250.0, help="cranking speed [rpm]; 0 = no cranking phase")
     p.add_argument("--cranking-cycles", type=number(1, 1000, integer=True), default=6,
                    help="cranking cycles (default 6, about 3 s at 250 rpm)")
+    p.add_argument("--ideal", action="store_true",
+                   help="no default imperfections (wheel, timer jitter, cycle-to-cycle variation): only --effect")
     p.add_argument("--perfect-wheel", action="store_true",
                    help="no tooth-pitch or run-out error (default: a production wheel, 0.03 deg rms pitch "
                         "and 0.04 deg run-out, unless --effect tooth_error_deg/runout are given)")
@@ -163,10 +169,12 @@ def run(args: argparse.Namespace) -> int:
     if len(loads) == 1:
         loads = loads * len(speeds)
     effects = Effects.from_any(args.effect)
-    if not args.perfect_wheel:
+    if not args.ideal:
         given = effects.as_dict()
-        effects = Effects.from_any({**{k: v for k, v in DEFAULT_WHEEL.items() if k not in given
-                                       and not ({"tooth_error_deg", "runout"} & set(given))}, **given})
+        defaults = {k: v for k, v in DEFAULT_IMPERFECTIONS.items() if k not in given}
+        if not args.perfect_wheel and not ({"tooth_error_deg", "runout"} & set(given)):
+            defaults.update(DEFAULT_WHEEL)
+        effects = Effects.from_any({**defaults, **given})
     cfg = load_engine(args.engine)
     spec = standard_session(fired=[(s, l * 1e5) for s, l in zip(speeds, loads)], seconds=args.seconds,
                             cranking_rpm=args.cranking_rpm or None, cranking_cycles=args.cranking_cycles,

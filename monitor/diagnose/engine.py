@@ -164,6 +164,9 @@ class DiagnosisInput:
     wheel_reference_cr: float | None = None
     # net IMEP of every fired cycle in the pressure channel, per cylinder, when recorded
     pressure_imep_pa: dict | None = None
+    # revolution orders the chain's wheel estimate left uncorrected (learned while firing
+    # without a pressure channel): a free wheel pattern there in every fit (chain mode)
+    wheel_free_orders: tuple = ()
 
     @property
     def has_motored(self) -> bool:
@@ -240,7 +243,9 @@ class Diagnoser:
             raise ValueError(f"wheel_mode must be 'chain' or 'joint', got {wheel_mode!r}")
         self.wheel_mode = wheel_mode
         if wheel_mode == "chain":
-            self.orders = ()
+            # the orders the learned wheel left uncorrected are free in every fit (variable
+            # projection), so no candidate is scored on the wheel's error there
+            self.orders = tuple(int(q) for q in data.wheel_free_orders)
         else:
             self.orders = FULL_WHEEL_ORDERS if data.has_motored else FIRED_ONLY_WHEEL_ORDERS
         # Chain mode: the wheel was learned in the motored phase against the nominal model's
@@ -894,10 +899,11 @@ def _halves(blocks):
 
 def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,
                       op: CycleInputs | None = None, wheel_mode: str = "chain", wheel_learned: bool = True,
-                      wheel_reference_cr: float | None = None) -> dict:
+                      wheel_reference_cr: float | None = None, wheel_free_orders: tuple = ()) -> dict:
     """Diagnosis from analysis segments (``monitor.analysis.Segment``)."""
     data = diagnosis_input(cfg, fired_segment, cranking_segment, motored_segment, op=op, wheel_learned=wheel_learned,
                            wheel_reference_cr=wheel_reference_cr)
+    data.wheel_free_orders = tuple(wheel_free_orders)
     return Diagnoser(data, wheel_mode=wheel_mode).run()
 
 

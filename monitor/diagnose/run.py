@@ -75,7 +75,8 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     res = diagnose_segments(cfg, fired, crank[0] if crank else None,
                             max(motored, key=lambda s: len(s.blocks)) if motored else None, wheel_mode=wheel_mode,
                             wheel_learned=bool(wheel.get("learned")) if wheel_mode == "chain" else True,
-                            wheel_reference_cr=ref_cr)
+                            wheel_reference_cr=ref_cr,
+                            wheel_free_orders=_free_orders(wheel) if wheel_mode == "chain" else ())
     if segs_raw is not None and est is not None:
         learned_wheel_finding(cfg, res, est, segs_raw[segs.index(fired)])
     res["wheel"] = wheel
@@ -87,6 +88,18 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
 
         res["plots"] = plot_diagnosis(res, plots_dir)
     return res
+
+
+def _free_orders(wheel: dict) -> tuple:
+    """Wheel orders left free in every diagnosis fit: those a wheel learned while firing
+    could not separate from the engine's ripple, also when the pressure channel estimated
+    them (to about a fifth of a normal wheel's error there: enough for the combustion fit,
+    not to score causes on; with them fixed a clean bench recording named heat transfer)."""
+    if wheel.get("phase") != "fired":
+        return ()
+    from ..analysis import FIRED_UNLEARNED_ORDERS
+
+    return tuple(sorted(set(wheel.get("orders_not_learned", ())) | set(FIRED_UNLEARNED_ORDERS)))
 
 
 def learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:

@@ -144,6 +144,10 @@ def drift_free_mean(cycles: np.ndarray, t_start_s: np.ndarray, keep: np.ndarray,
 RIPPLE_SCORE_PER_FRACTION = 10.0  # score 1.0 (the acceptance level) = 10 % of held-out variance explained
 
 
+#: most phase values (frequencies x samples) the load-ripple periodogram holds at once
+PERIODOGRAM_CHUNK_VALUES = 2_000_000
+
+
 def load_ripple_line(cycles: np.ndarray, t_start_s: np.ndarray, speed_rpm: float, j_total_kgm2: float,
                      fmin_hz: float | None = None, fmax_hz: float = 150.0) -> dict | None:
     """A sinusoidal line in the cycle-to-cycle residual (each cycle minus the mean cycle).
@@ -180,13 +184,16 @@ def load_ripple_line(cycles: np.ndarray, t_start_s: np.ndarray, speed_rpm: float
     keep = np.abs(freqs / f_cycle - np.round(freqs / f_cycle)) * f_cycle > 0.02 * f_cycle
     freqs = freqs[keep]
     tt, yy = t.ravel(), y.ravel()
-    # periodogram by least squares per frequency (vectorised in chunks)
+    # periodogram by least squares per frequency (vectorised in chunks of at most
+    # PERIODOGRAM_CHUNK_VALUES phase values, so memory does not grow with the recording's length:
+    # 256 frequencies at once took 1.1 GB for a 60 s recording)
     power = np.empty(freqs.size)
-    for i0 in range(0, freqs.size, 256):
-        f = freqs[i0:i0 + 256]
+    chunk = max(1, min(256, PERIODOGRAM_CHUNK_VALUES // max(tt.size, 1)))
+    for i0 in range(0, freqs.size, chunk):
+        f = freqs[i0:i0 + chunk]
         ph = 2 * np.pi * f[:, None] * tt[None, :]
         cs, sn = np.cos(ph), np.sin(ph)
-        power[i0:i0 + 256] = ((cs @ yy) ** 2 + (sn @ yy) ** 2) / tt.size
+        power[i0:i0 + chunk] = ((cs @ yy) ** 2 + (sn @ yy) ** 2) / tt.size
     k = int(np.argmax(power))
     if power[k] < 25 * np.median(power):
         return None
