@@ -184,8 +184,12 @@ class BatchOptions:
     diagnose: bool = True
     diagnose_target: str = DEFAULT_DIAGNOSE_TARGET
     source: str = "speed"
+    cycles_per_block: int = 20
 
     def __post_init__(self) -> None:
+        if isinstance(self.cycles_per_block, bool) or not isinstance(self.cycles_per_block, int) \
+                or not 1 <= self.cycles_per_block <= 1000:
+            raise BatchInputError(f"cycles_per_block must be an integer in 1..1000, got {self.cycles_per_block!r}")
         if self.source != "speed":
             raise BatchInputError(f"the batch identifies from the crank speed only (source 'speed'), got {self.source!r}")
         mod, sep, fn = self.diagnose_target.partition(":")
@@ -194,7 +198,7 @@ class BatchOptions:
 
     def fingerprint(self) -> dict:
         """What a stored record must match to be reused."""
-        return {"source": self.source, "diagnose": self.diagnose,
+        return {"source": self.source, "diagnose": self.diagnose, "cycles_per_block": self.cycles_per_block,
                 "diagnose_target": self.diagnose_target if self.diagnose else None, "version": _code_version()}
 
 
@@ -264,7 +268,7 @@ def _error(exc: BaseException) -> dict:
             "traceback": "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))[-8000:]}
 
 
-def identify_task(path: str) -> dict:
+def identify_task(path: str, cycles_per_block: int = 20) -> dict:
     """Identification of one recording: ``{"status", "content_key", "size", "mtime_ns",
     "summary" | "error", "wall_s", "worker"}``. Errors of the analysis are returned, not raised."""
     _WORKER_STATE["tasks"] += 1
@@ -275,10 +279,16 @@ def identify_task(path: str) -> dict:
         st = os.stat(path)
         out["size"], out["mtime_ns"] = st.st_size, st.st_mtime_ns
         out["content_key"] = content_key(path)
-        from monitor.analysis import analyze_recording
+        from monitor.analysis import NothingIdentifiable, analyze_recording
         from monitor.commands.identify import summary_json
 
-        res = analyze_recording(path, source="speed")
+        try:
+            res = analyze_recording(path, source="speed", cycles_per_block=cycles_per_block)
+        except NothingIdentifiable as exc:  # valid, but nothing to fit: say why
+            out["status"] = "no_fit"
+            out["error"] = _error(exc)
+            out["wall_s"] = time.perf_counter() - t0
+            return out
         summ = _jsonable(summary_json(res))
         out["summary"] = summ
         out["source_hash"] = _source_hash()
@@ -842,7 +852,7 @@ def run_batch(recordings: Iterable[str | os.PathLike], out_dir: str | os.PathLik
     try:
         if mode == "sequential" and todo:
             for p in todo:
-                ident = identify_task(str(p))
+                ident = identify_task(str(p), options.cycles_per_block)
                 diag = diagnose_task(str(p), options.diagnose_target) if options.diagnose else None
                 n_submitted += 1 + (diag is not None)
                 finish(p, ident, diag)
@@ -884,7 +894,7 @@ def run_batch(recordings: Iterable[str | os.PathLike], out_dir: str | os.PathLik
             futs = {}
             for p in todo:
                 tag = f"{p.stem}-{uuid.uuid4().hex[:8]}"
-                f = cl.submit(identify_task, str(p), key=f"crank-identify-{tag}", pure=False)
+                f = cl.submit(identify_task, str(p), options.cycles_per_block, key=f"crank-identify-{tag}", pure=False)
                 futs[f] = (p, "identify")
                 if options.diagnose:
                     g = cl.submit(diagnose_task, str(p), options.diagnose_target, key=f"crank-diagnose-{tag}", pure=False)

@@ -378,3 +378,15 @@ def test_closed_heat_transfer_correlation_is_an_engine_file_choice(cfg):
     assert q(wo) > 1.05 * q(ch) and wo.imep_gross_pa < ch.imep_gross_pa
     with pytest.raises(EngineConfigError, match="closed_heat_transfer"):
         cfg.replace(model={"closed_heat_transfer": "annand"})
+
+
+def test_batch_takes_cycles_per_block_and_reports_why_nothing_was_fitted(cfg, tmp_path):
+    import replay.batch as B
+
+    with pytest.raises(B.BatchInputError, match="cycles_per_block"):
+        B.BatchOptions(cycles_per_block=0)
+    assert B.BatchOptions(cycles_per_block=10).fingerprint()["cycles_per_block"] == 10
+    path = tmp_path / "nothing.mcap"
+    write_recording(path, run_session(cfg, standard_session(fired=[], cranking_rpm=250.0, cranking_cycles=2), {}, seed=1))
+    out = B.identify_task(str(path), 10)
+    assert out["status"] == "no_fit" and "nothing identifiable" in out["error"]["message"]

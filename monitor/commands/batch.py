@@ -28,6 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=number(0.0, 86400.0, low_open=True, unit="s"), default=30.0, metavar="S",
                    help="seconds to connect to a remote scheduler and to wait for --workers (default 30)")
     p.add_argument("--no-diagnose", action="store_true", help="identification only, no diagnosis")
+    p.add_argument("--cycles-per-block", type=number(1, 1000, integer=True), default=20, metavar="N",
+                   help="cycles averaged per block in the identification (default 20; a shorter phase is one block "
+                        "down to 2 cycles)")
     p.add_argument("--force", action="store_true", help="re-analyse every recording, even up-to-date ones")
     p.add_argument("--retry-failed", action="store_true", help="re-analyse recordings that failed last time")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -60,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         report = run_batch(recordings, args.out, scheduler=args.scheduler, workers=args.workers,
-                           options=BatchOptions(diagnose=not args.no_diagnose), force=args.force,
+                           options=BatchOptions(diagnose=not args.no_diagnose, cycles_per_block=args.cycles_per_block), force=args.force,
                            retry_failed=args.retry_failed, progress=not args.no_progress and not args.json,
                            plots=not args.no_plots, timeout_s=args.timeout)
     except BatchError as exc:
