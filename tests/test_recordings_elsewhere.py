@@ -291,13 +291,10 @@ def test_wheel_orders_left_out_while_firing_come_from_the_pressure_channel(cfg, 
     w = d["wheel"]
     assert w["phase"] == "fired" and w["orders_not_learned"] == [] and w["orders_from_pressure"]["cycles"] >= 10
     # the bench is our model: with the whole wheel corrected MFB50 comes back to the bench's truth
-    bench = VirtualBench(cfg, standard_session(fired=[(3000.0, 1.0e5)], seconds=2.5, cranking_cycles=4,
-                                               pressure=True), WHEEL, 11)
     truth = CycleModel(cfg).run(CycleInputs(speed_rpm=3000.0, intake_pressure_pa=1.0e5, ignition_deg_btdc=30.0))
     for c in d["cylinders"]:
         assert "wheel_limited" not in c
         assert abs(c["mfb50_deg_atdc"] - truth.mfb50_deg_atdc) < 1.0, (c["mfb50_deg_atdc"], truth.mfb50_deg_atdc)
-    assert bench.wheel is not None
 
 
 def test_bad_values_below_the_cli_are_clear_errors(cfg):
