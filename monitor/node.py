@@ -553,6 +553,7 @@ class Node:
         self.wheel_phases = 0
         self._wheel_reference_cr: float | None = None  # CR of the model ripple the wheel was learned against
         self._fired_learning: int | None = None  # op_id of a fired phase the wheel is being learned in
+        self._chain_damage_seen: dict[str, int] = {}  # the chain's damage counters at the last batch
         self._lock = threading.Lock()
         self.summary_table = RunningSummary()
         self.latency = _Latency()
@@ -682,6 +683,7 @@ class Node:
         self.cfg = cfg
         self._diag_reset(all_phases=True)
         self.chain = SignalChain(cfg, self.options.signal_options())
+        self._chain_damage_seen = {}
         if self.chain.options.pitch_learning == "gated":
             self.chain.set_learning(False)  # only with a model reference (see _start_wheel_reference)
         if self.op is not None:
@@ -740,8 +742,34 @@ class Node:
         self.clock.update(batch)
         if self.tracer is not None:
             self.tracer.add(batch)
-        for blk in self.chain.feed(batch):
+        blocks = self.chain.feed(batch)
+        self._report_chain_damage(int(batch.log_time_ns))
+        for blk in blocks:
             self._on_block(blk)
+
+    #: most data-quality events of one kind per session; later ones are counted only
+    MAX_DAMAGE_EVENTS = 20
+
+    def _report_chain_damage(self, t_ns: int) -> None:
+        """A data-quality event when the edges of a batch were lost, repaired or dropped
+        (counter jumps and restarts, lost edges, sync losses, duplicates, stale or invalid
+        edges): the counters alone do not say when it happened."""
+        from .analysis import _CHAIN_DAMAGE
+
+        st = self.chain.stats
+        now = {k: int(getattr(st, k)) for k in _CHAIN_DAMAGE}
+        last = self._chain_damage_seen
+        self._chain_damage_seen = now
+        for k, v in now.items():
+            d = v - last.get(k, 0)
+            if d <= 0:
+                continue
+            n = self.counts[f"damage_events_{k}"]
+            self.counts[f"damage_events_{k}"] += 1
+            if n < self.MAX_DAMAGE_EVENTS:
+                more = " (later ones are counted only)" if n + 1 == self.MAX_DAMAGE_EVENTS else ""
+                self.event("warning", f"signal chain: {d} {k.replace('_', ' ')} in this edge batch "
+                           f"({v} in the session){more}", t_ns)
 
     def _mode_for(self, blk: AveragedCycle) -> str:
         if self.op is not None:

@@ -387,3 +387,33 @@ def test_batch_takes_cycles_per_block_and_reports_why_nothing_was_fitted(cfg, tm
     write_recording(path, run_session(cfg, standard_session(fired=[], cranking_rpm=250.0, cranking_cycles=2), {}, seed=1))
     out = B.identify_task(str(path), 10)
     assert out["status"] == "no_fit" and "nothing identifiable" in out["error"]["message"]
+
+
+def test_node_reports_a_counter_jump_as_an_event_when_it_happens(cfg, short_cranking_events):
+    # issue 19 item 9: a 30000-edge counter jump appeared only as a counter
+    from dataclasses import replace as dc_replace
+
+    from monitor.node import Node, NodeOptions
+    from monitor.signal.types import EdgeBatch
+    from tests.test_node import CaptureSink
+
+    evs, t_jump = [], None
+    n_batches = 0
+    for e in short_cranking_events:
+        if isinstance(e, EdgeBatch):
+            n_batches += 1
+            if n_batches >= 60:  # every later batch's counter shifted: one jump, then contiguous
+                if t_jump is None:
+                    t_jump = e.log_time_ns
+                e = dc_replace(e, counter=(e.counter + 30000) % 65536)
+        evs.append(e)
+    sink = CaptureSink()
+    node = Node(cfg, sink=sink, options=NodeOptions(overflow="wait", diagnose_every_blocks=0, learn_wheel=False))
+    node.run(evs)
+    warn = [(t, txt) for k, txt, t in sink.events if k == "warning" and "signal chain:" in txt]
+    assert warn, [e[:2] for e in sink.events]
+    assert any(t == t_jump for t, _ in warn), (t_jump, warn[:3])
+    clean = CaptureSink()
+    Node(cfg, sink=clean, options=NodeOptions(overflow="wait", diagnose_every_blocks=0, learn_wheel=False)).run(
+        short_cranking_events)
+    assert not [txt for k, txt, _ in clean.events if "signal chain:" in txt]
