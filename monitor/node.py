@@ -729,8 +729,10 @@ class Node:
             self._wheel_wanted = self.op_id
         elif (self.options.learn_wheel and self.options.learn_wheel_fired and op.mode == "fired"
               and self.chain is not None and self.chain.options.pitch_learning == "gated"
-              and self.chain.stats.revolutions_learned == 0):
-            self._wheel_wanted = self.op_id  # no motored phase so far: learn while firing
+              and not self.chain.wheel_estimate().applied):
+            # no wheel applied so far (no motored phase, or a fired phase that ended before
+            # enough revolutions): learn while firing
+            self._wheel_wanted = self.op_id
 
     def _feed(self, batch: EdgeBatch) -> None:
         self._ensure_chain()
@@ -897,6 +899,9 @@ class Node:
         fired = self.op is not None and self.op.mode == "fired"
         self.chain.set_reference_ripple(rip)
         if fired:
+            # a partial estimate of an earlier phase (its own reference ripple) starts over
+            if not self.chain.wheel_estimate().applied:
+                self.chain.reset_wheel_estimate()
             # the estimate is applied only once learned, without the engine's low even orders
             self.chain.defer_correction(True)
             self._fired_learning = op_id
