@@ -46,6 +46,7 @@ from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
 from ..engine.geometry import Geometry
 from ..identify.lm import fit
+from ..identify.speed import smoothed_trace_dof, torque_sigma_nm
 from ..signal.smoothing import periodic_smoothing_spline
 from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, runout_amplitude,
                     tooth_rms_deg, wheel_basis)
@@ -86,13 +87,6 @@ RUNOUT_MIN_REL = math.radians(0.05)
 # cylinders 1+4 against 2+3 (the value the previous good-wheel limit had: measured on the
 # evaluation, such an imbalance leaves more, clean recordings less)
 RESIDUAL_FIRST_ORDER_MIN_REL = 2.5e-4
-TORQUE_SIGMA_REL = 0.0025  # dynamometer torque: a class-0.1 torque flange with margin
-TORQUE_SIGMA_MIN_NM = 0.2
-
-
-def _torque_sigma(torque_nm: float | None) -> float | None:
-    """Uncertainty of a measured (dynamometer) torque, None when it was not measured."""
-    return None if torque_nm is None else max(TORQUE_SIGMA_MIN_NM, TORQUE_SIGMA_REL * abs(torque_nm))
 
 
 @dataclass
@@ -223,21 +217,18 @@ class Diagnoser:
             d0 = 60.0
         self.ref = (m0, d0)
         self.sigma = data.sigma
-        self.sigma_t = _torque_sigma(data.load_torque_nm)
+        self.sigma_t = torque_sigma_nm(data.load_torque_nm)
         # the motored phase's measured drive torque, for whichever motored model the wheel mode
         # uses: friction and heat loss differ there (no combustion, lower speed), which tells a
         # friction change from a heat-transfer change
-        self.sigma_tm = _torque_sigma(data.motored_load_torque_nm)
+        self.sigma_tm = torque_sigma_nm(data.motored_load_torque_nm)
         self.timings: dict[str, float] = {}
         self._bases: dict[tuple, np.ndarray] = {}
         self._base_om = None
         # the smoothed trace holds about df independent values, not 720 (the smoothing spline's
         # effective degrees of freedom): its chi2 is scaled by df / 720, so that the single
         # measured mean torque carries the weight its uncertainty gives it
-        from ..signal.smoothing import _weights, penalty_eigenvalues
-
-        lam = max(data.smoothing_lambda, 0.0)
-        self.df = float(np.sum(_weights(720) / (1.0 + lam * penalty_eigenvalues(720, 1.0)))) if lam > 0 else 720.0
+        self.df = smoothed_trace_dof(data.smoothing_lambda)
         self.trace_w = math.sqrt(self.df / 720.0)
         if wheel_mode not in ("chain", "joint"):
             raise ValueError(f"wheel_mode must be 'chain' or 'joint', got {wheel_mode!r}")
