@@ -401,9 +401,9 @@ class NothingIdentifiable(ValueError):
     """The recording is valid but holds nothing that can be identified (the message says why)."""
 
 
-#: chain counters that mean data was lost, skipped or repaired
+#: chain counters that mean data was lost, skipped or repaired (reordered_batches: put back in order)
 _CHAIN_DAMAGE = ("lost_edges", "lost_events", "duplicates", "conflicts", "stale", "counter_restarts",
-                 "sync_losses", "bad_cycles", "discarded_cycles", "invalid", "bad_cam_values")
+                 "sync_losses", "bad_cycles", "discarded_cycles", "invalid", "bad_cam_values", "reordered_batches")
 
 
 def data_quality(rec, chain: SignalChain) -> dict:

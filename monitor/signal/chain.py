@@ -13,6 +13,21 @@ Two entry points with bit-identical results for any split of the input:
 :func:`process_edges` over whole arrays. Memory is bounded: a reorder window, three
 revolutions, the wheel accumulators and at most one block of cycles.
 
+``feed(batch)`` also puts whole edge batches back in counter order (a transport that swaps
+two batches, e.g. two CAN frames or MCAP messages written out of order): a batch whose
+first counter is ahead of the next expected one is held back, at most
+``SignalOptions.reorder_batches`` of them, until the batch that fills the gap arrives
+(then both go through in counter order, counted ``reordered_batches``) or the hold is full
+(then the held batches go through in counter order and the gap is lost, as without the
+hold). Only a gap that the held batches' sizes could fill is waited for (at most
+``reorder_batches`` batches of the held batch's length): a counter jump goes through at
+once. A batch wholly behind the next expected counter and older than the last batch fed
+(later than the hold waited for, or a repeat) is dropped and counted ``stale``, as its
+edges would be within the edge window (fed on, more than ``restart_threshold`` edges behind,
+it would look like a counter restart and cost the intact edges after it). With batches in
+order the result is the same as ``feed_edges`` over the concatenated arrays; the per-edge
+entry points do not reorder batches (their edges keep the 16-edge ``reorder_window``).
+
 Times in the output are edge-timer times (unwrapped ticks converted to ns), not bench time.
 """
 from __future__ import annotations
@@ -50,11 +65,14 @@ class SignalOptions:
     motored revolutions, where the dynamometer already starts the ramp into the next phase,
     taught a perfect wheel a run-out of 1e-5 to 5.5e-5 growing with the next phase's speed
     (``revolutions_not_learned`` counts them). ``smoothing``: ``"risk"``, ``"gcv"``,
-    ``"none"`` or a number (see smoothing).
+    ``"none"`` or a number (see smoothing). ``reorder_batches``: whole edge batches
+    ``feed`` holds back waiting for a batch that arrived late (0: none; see the module
+    docstring).
     """
 
     cycles_per_block: int = 20
     reorder_window: int = 16
+    reorder_batches: int = 4
     restart_threshold: int = 64
     gap_ratio: float | None = None
     pitch_learning: str = "gated"
@@ -76,6 +94,9 @@ class SignalOptions:
         w = self.reorder_window
         if not isinstance(w, int) or w < 1 or w > 4096 or (w & (w - 1)):
             bad("reorder_window", f"must be a power of two in 1..4096, got {w!r}")
+        rb = self.reorder_batches
+        if isinstance(rb, bool) or not isinstance(rb, int) or not 0 <= rb <= 64:
+            bad("reorder_batches", f"must be an integer in 0..64 (edge batches held back), got {rb!r}")
         if not isinstance(self.restart_threshold, int) or not w <= self.restart_threshold <= 16384:
             bad("restart_threshold", f"must be an integer in reorder_window..16384, got {self.restart_threshold!r}")
         if self.gap_ratio is not None and not (1.05 < self.gap_ratio < 100 and math.isfinite(self.gap_ratio)):
@@ -174,6 +195,8 @@ class ChainStats:
     blocks: int
     discarded_cycles: int
     buffered_edges: int
+    reordered_batches: int = 0
+    held_batches: int = 0
 
 
 _STAT_INDEX = {
@@ -205,6 +228,11 @@ def _as_int_array(name: str, v, n: int | None) -> np.ndarray:
     if a.size and a.dtype == np.uint64 and a.max() > np.iinfo(np.int64).max:
         raise EdgeInputError(f"{name} values exceed the int64 range")
     return np.ascontiguousarray(a, dtype=np.int64)
+
+
+def _counter_ahead(counter: int, expected: int) -> int:
+    """How far ``counter`` is ahead of ``expected`` (signed 16-bit difference, -32768..32767)."""
+    return ((int(counter) - int(expected) + 32768) & 0xFFFF) - 32768
 
 
 @dataclass
@@ -260,6 +288,12 @@ class SignalChain:
         self._discarded = 0
         self._last_t_end: float | None = None
         self._last_period: float | None = None
+        self._held: list[EdgeBatch] = []       # batches ahead of the next expected counter
+        self._next_counter: int | None = None  # counter after the last batch fed to the kernel
+        self._reordered = 0
+        self._last_tick: int | None = None     # raw tick of that batch's last edge
+        self._tick_mask = (1 << bits) - 1
+        self._stale_batch_edges = 0            # edges of whole late batches dropped by feed
 
     # ------------------------------------------------------------------ control
     @property
@@ -355,18 +389,81 @@ class SignalChain:
     def stats(self) -> ChainStats:
         st = self._state[0]
         kw = {k: int(st[i]) for k, i in _STAT_INDEX.items()}
-        return ChainStats(synced=bool(st[K.SYNC]), blocks=self._blocks, discarded_cycles=self._discarded, **kw)
+        kw["stale"] += self._stale_batch_edges
+        kw["edges_in"] += self._stale_batch_edges
+        return ChainStats(synced=bool(st[K.SYNC]), blocks=self._blocks, discarded_cycles=self._discarded,
+                          reordered_batches=self._reordered, held_batches=len(self._held), **kw)
 
     # ------------------------------------------------------------------ data
     def feed(self, batch: EdgeBatch) -> list[AveragedCycle]:
-        """Process one :class:`EdgeBatch`; returns the blocks completed by it."""
+        """Process one :class:`EdgeBatch`; returns the blocks completed by it (and by batches
+        held back before it that it put back in order, see the module docstring)."""
         if not isinstance(batch, EdgeBatch):
             raise EdgeInputError(f"feed expects an EdgeBatch, got {type(batch).__name__}")
+        limit = self.options.reorder_batches
+        if not len(batch) or limit == 0 or self._next_counter is None:
+            return self._release_held() + self._feed_batch(batch)
+        d = _counter_ahead(batch.counter, self._next_counter)
+        if d == 0:
+            # in order; it may fill the gap before the held batches
+            out = self._feed_batch(batch)
+            if self._held:
+                self._reordered += 1
+                out += self._release_contiguous()
+            return out
+        if 0 < d <= limit * len(batch):
+            # ahead of the next expected counter by what a few late batches could fill: hold it
+            if len(self._held) >= limit:
+                out = self._release_held()
+                return out + self.feed(batch)
+            self._held.append(batch)
+            return []
+        if d < 0 and _counter_ahead((int(batch.counter) + len(batch)) % 65536, self._next_counter) <= 0 \
+                and self._last_tick is not None \
+                and ((self._last_tick - int(batch.ticks[-1])) & self._tick_mask) <= self._tick_mask // 2:
+            # wholly behind in counter and in time: a batch later than the hold waits for (or a
+            # repeated one). Its edges were declared lost already; dropped as stale. (Fed to the
+            # decode stage, more than restart_threshold edges behind, it would be taken as a
+            # counter restart and cost the intact edges after it.)
+            self._stale_batch_edges += len(batch)
+            return self._release_contiguous()
+        # a jump no late batch could fill, a counter restart, a partly new batch: as it came
+        return self._release_held() + self._feed_batch(batch)
+
+    def _feed_batch(self, batch: EdgeBatch) -> list[AveragedCycle]:
         n = len(batch)
+        end = (int(batch.counter) + n) % 65536
+        if n:
+            nc = self._next_counter
+            a = None if nc is None else _counter_ahead(batch.counter, nc)
+            # the next expected counter moves forward, or follows a counter restart as the
+            # decode stage does; a duplicate or stale batch leaves it
+            if a is None or a >= 0 or a < -self.options.restart_threshold or _counter_ahead(end, nc) > 0:
+                self._next_counter = end
+                self._last_tick = int(batch.ticks[-1])
         counters = (int(batch.counter) + np.arange(n, dtype=np.int64)) % 65536
         cam = np.full(n, -1, np.int8) if batch.cam is None else np.ascontiguousarray(batch.cam, dtype=np.int8)
         return self._run(np.ascontiguousarray(batch.ticks, dtype=np.int64), counters, cam, False,
                          int(batch.log_time_ns))
+
+    def _release_contiguous(self) -> list[AveragedCycle]:
+        """Feed the held batches that are now in order (or behind), in counter order."""
+        out: list[AveragedCycle] = []
+        while self._held:
+            ahead = [_counter_ahead(b.counter, self._next_counter) for b in self._held]
+            i = int(np.argmin(ahead))
+            if ahead[i] > 0:
+                break  # another gap: keep waiting (bounded by reorder_batches)
+            out += self._feed_batch(self._held.pop(i))
+        return out
+
+    def _release_held(self) -> list[AveragedCycle]:
+        """Feed every held batch in counter order (the gap before them is lost)."""
+        out: list[AveragedCycle] = []
+        while self._held:
+            ahead = [_counter_ahead(b.counter, self._next_counter) for b in self._held]
+            out += self._feed_batch(self._held.pop(int(np.argmin(ahead))))
+        return out
 
     def feed_edges(self, ticks, counters, cam=None) -> list[AveragedCycle]:
         """Process per-edge arrays (raw ticks, counters, optional cam 0/1, -1 = unknown) in arrival order."""
@@ -377,11 +474,14 @@ class SignalChain:
         else:
             cm64 = _as_int_array("cam", cam, t.size)
             cm = np.where((cm64 >= -1) & (cm64 <= 1), cm64, 2).astype(np.int8)
-        return self._run(t, c, cm, False)
+        out = self._release_held()
+        self._next_counter = self._last_tick = None  # per-edge input: no batch order to keep
+        return out + self._run(t, c, cm, False)
 
     def finish(self) -> list[AveragedCycle]:
         """End of stream: release the reorder buffer; emit a partial block if ``emit_partial_block``."""
-        out = self._run(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int8), True)
+        out = self._release_held()
+        out += self._run(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int8), True)
         if self.options.emit_partial_block and self._pending:
             out.append(self._finalize())
         return out
@@ -398,13 +498,15 @@ class SignalChain:
         with the next cycle, so no block mixes two operating points. Returns [] or [block]."""
         if isinstance(min_cycles, bool) or not isinstance(min_cycles, int) or min_cycles < 1:
             raise SignalConfigError(f"flush: min_cycles must be an integer >= 1, got {min_cycles!r}")
+        # batches held back for a late one were measured before the change: they go first
+        out = self._release_held()
         if not self._pending:
-            return []
+            return out
         if len(self._pending) < min_cycles:
             self._discarded += len(self._pending)
             self._pending.clear()
-            return []
-        return [self._finalize(log_time_ns)]
+            return out
+        return out + [self._finalize(log_time_ns)]
 
     def _run(self, ticks: np.ndarray, counters: np.ndarray, cam: np.ndarray, drain: bool,
              log_time_ns: int = 0) -> list[AveragedCycle]:
