@@ -256,6 +256,51 @@ def _all_or_none(flags):
     return None if not fl else all(fl)
 
 
+MODEL_DIFF_MIN_GAIN = 0.2  # "measurably closer": the distance to the truth down by a fifth
+
+
+def _burn_distance(p: dict, t50: float, t_burn: float) -> tuple[float | None, float | None, float | None]:
+    """(MFB50 error [deg], 10-90 burn-angle error [%], distance in units of the acceptance
+    tolerances: sqrt((e50 / 1 deg)^2 + (e_burn / 5 %)^2)) of a finding's shared burn angles."""
+    m10, m50, m90 = (p.get(f"mfb{f}_deg_atdc") for f in (10, 50, 90))
+    if m50 is None:
+        return None, None, None
+    e50 = float(m50) - t50
+    eb = None if m10 is None or m90 is None else 100.0 * ((float(m90) - float(m10)) - t_burn) / t_burn
+    dist = math.hypot(e50 / MFB50_TOL_DEG, (eb or 0.0) / (100.0 * BURN_10_90_TOL_REL))
+    return e50, eb, dist
+
+
+def model_difference_gain(truth: dict, finding: dict | None) -> dict:
+    """Does the extension a finding names bring the combustion parameters closer to the truth?
+
+    Compared in convention-free figures (the truth's simulator starts combustion at ignition,
+    ours after a delay): the cylinders' mean MFB50 and 10-90 burn angle before and after the
+    extension (``parameters_before`` / ``parameters_after``), as one distance in units of the
+    acceptance tolerances (1 deg CA, 5 %). Closer: the distance falls by at least
+    ``MODEL_DIFF_MIN_GAIN`` of itself."""
+    cyls = truth.get("cylinders") or []
+    t50 = [c.get("mfb50_deg") for c in cyls if c.get("mfb50_deg") is not None]
+    tb = [c.get("burn_10_90_deg") for c in cyls if c.get("burn_10_90_deg") is not None]
+    if finding is None or not t50 or not tb:
+        return {"closer": False, "why": "no accepted finding of the verdict's cause" if finding is None
+                else "no truth MFB50 / burn angle"}
+    t50m, tbm = sum(t50) / len(t50), sum(tb) / len(tb)
+    b = _burn_distance(finding.get("parameters_before") or {}, t50m, tbm)
+    a = _burn_distance(finding.get("parameters_after") or {}, t50m, tbm)
+    out = {"cause": finding.get("cause"), "truth_mfb50_deg": t50m, "truth_burn_10_90_deg": tbm,
+           "mfb50_error_before_deg": b[0], "mfb50_error_after_deg": a[0],
+           "burn_10_90_error_before_pct": b[1], "burn_10_90_error_after_pct": a[1],
+           "distance_before": b[2], "distance_after": a[2], "min_gain": MODEL_DIFF_MIN_GAIN}
+    if b[2] is None or a[2] is None:
+        out.update(closer=False, why="the finding carries no burn angles")
+    else:
+        out["closer"] = a[2] <= (1.0 - MODEL_DIFF_MIN_GAIN) * b[2]
+        out["why"] = (f"distance to the truth {b[2]:.2f} -> {a[2]:.2f} tolerance units "
+                      f"({'closer' if out['closer'] else 'not measurably closer'})")
+    return out
+
+
 def compare(truth: dict, ident: dict | None, diag: dict | None, timings: dict | None = None,
             errors: dict | None = None) -> dict:
     """One table row: truth vs identified, verdict vs hidden effect, acceptance checks.
@@ -326,6 +371,13 @@ def compare(truth: dict, ident: dict | None, diag: dict | None, timings: dict | 
         fs = diag.get("findings") or []
         row["verdict"] = verdict
         row["verdict_correct"] = None if exp is None else verdict == exp
+        if exp == "none" and verdict not in (None, "none"):
+            # the issue's rule for a case without a hidden effect: a named model difference is
+            # right when its extension brings the parameters measurably closer to the truth
+            named = next((f for f in fs if f.get("cause") == verdict and f.get("accepted")), None)
+            md = model_difference_gain(truth, named)
+            row["model_difference"] = md
+            row["verdict_correct"] = bool(md.get("closer"))
         row["findings"] = [{"cause": f.get("cause"), "score": f.get("score"), "accepted": f.get("accepted")}
                            for f in fs]
         fe = next((f for f in fs if f.get("cause") == exp), None)
@@ -423,6 +475,9 @@ def render_markdown(report: dict) -> str:
         v = r.get("verdict")
         ok = r.get("verdict_correct")
         vc = "n/a" if v is None else f"{v} ({'?' if ok is None else 'correct' if ok else 'wrong'})"
+        md = r.get("model_difference")
+        if md:
+            vc += f"; a model difference: {md.get('why')}"
         w, rt = r.get("wall_s", {}), r.get("real_time_ratio", {})
 
         def step(k):

@@ -162,6 +162,10 @@ def test_hidden_effect_default_set(tmp_path, cause):
     for f in res["findings"]:
         assert set(f) >= {"cause", "score", "evidence", "extension", "residual_rms_before_rad_s",
                           "residual_rms_after_rad_s", "parameters_before", "parameters_after"}
+        # issue 15: convention-free burn angles beside m and duration, before and after
+        for p in (f["parameters_before"], f["parameters_after"]):
+            if "form_factor" in p or "form_factor_1" in p:
+                assert p["mfb10_deg_atdc"] < p["mfb50_deg_atdc"] < p["mfb90_deg_atdc"]
 
 
 ALL = ["none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",

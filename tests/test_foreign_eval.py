@@ -161,3 +161,26 @@ def test_wheel_text():
     t = fe.wheel_text({"learned": True, "phase": "fired", "revolutions": 333, "tooth_error_rms_deg": 0.05,
                        "runout_rel": 7.6e-4, "engine_orders_removed": [2, 4]})
     assert t.startswith("yes (in the fired phase, 333 rev") and "[2, 4]" in t
+
+
+def test_null_case_model_difference_rule():
+    # issue 15: on a case without a hidden effect, a named model difference counts when its
+    # extension brings the convention-free burn angles measurably closer to the truth
+    t = fe.truth_from_key(_key(effect="null"), {"effect": "null"})
+    t50 = sum(c["mfb50_deg"] for c in t["cylinders"]) / len(t["cylinders"])
+    tb = sum(c["burn_10_90_deg"] for c in t["cylinders"]) / len(t["cylinders"])
+
+    def finding(e50_before, e50_after, burn_rel_before, burn_rel_after):
+        def p(e50, br):
+            b = tb * (1 + br)
+            return {"mfb10_deg_atdc": t50 + e50 - b / 2, "mfb50_deg_atdc": t50 + e50, "mfb90_deg_atdc": t50 + e50 + b / 2}
+        return {"verdict": "friction", "findings": [{"cause": "friction", "score": 3.0, "accepted": True,
+                                                     "parameters_before": p(e50_before, burn_rel_before),
+                                                     "parameters_after": p(e50_after, burn_rel_after)}]}
+    closer = fe.compare(t, None, finding(2.0, 0.5, 0.30, 0.10))
+    assert closer["model_difference"]["closer"] is True and closer["checks"]["verdict"] is True
+    assert closer["model_difference"]["distance_before"] == pytest.approx(math.hypot(2.0, 6.0))
+    same = fe.compare(t, None, finding(2.0, 1.9, 0.30, 0.29))
+    assert same["model_difference"]["closer"] is False and same["checks"]["verdict"] is False
+    none_named = fe.compare(t, None, {"verdict": "none", "findings": []})
+    assert "model_difference" not in none_named and none_named["checks"]["verdict"] is True

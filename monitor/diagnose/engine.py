@@ -611,7 +611,29 @@ class Diagnoser:
         p["load_torque_sim_nm"] = tl
         if self.d.load_torque_nm is not None:
             p["load_torque_meas_nm"] = self.d.load_torque_nm
+        p.update(self._burn_angles(p))
         return p
+
+    def _burn_angles(self, p: dict) -> dict:
+        """``mfb10/50/90_deg_atdc`` of a finding's Wiebe parameters (shared, and per cylinder
+        where they are per cylinder): convention-free, unlike m and duration. The start of
+        combustion is the model's: ignition + ``model.ignition_delay_deg``."""
+        from ..engine.combustion import burn_angle_deg
+
+        cfg, op = self.d.cfg, self.d.op
+        soc = op.soc_deg_atdc if op.soc_deg_atdc is not None else -op.ignition_deg_btdc + cfg.model.ignition_delay_deg
+        out = {}
+        for sfx in [""] + [f"_{k}" for k in range(1, cfg.engine.cylinders + 1)]:
+            m, d = p.get(f"form_factor{sfx}"), p.get(f"duration_deg{sfx}")
+            if m is not None and d is not None:
+                for f in (10, 50, 90):
+                    out[f"mfb{f}_deg_atdc{sfx}"] = float(burn_angle_deg(f / 100.0, soc, float(d), float(m),
+                                                                         cfg.model.wiebe_a))
+        for f in (10, 50, 90):
+            per = [v for k, v in out.items() if k.startswith(f"mfb{f}_deg_atdc_")]
+            if f"mfb{f}_deg_atdc" not in out and per:
+                out[f"mfb{f}_deg_atdc"] = float(np.mean(per))
+        return out
 
     def _compression_from_cranking(self, base, fit_all, base_chi2_ho, rms_before, params_before, evidence) -> Finding:
         """CR from the cranking phase; the fired fit with it is scored held-out as any extension."""
