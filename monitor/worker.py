@@ -136,6 +136,13 @@ class IdentifyOptions:
             if not isinstance(self.fit, SpeedFitOptions):
                 bad("fit", f"must be SpeedFitOptions or None, got {type(self.fit).__name__}")
 
+    @classmethod
+    def reference(cls, **kw) -> "IdentifyOptions":
+        """The identification path of commit 343ed7f, before the issue-15 replay speed-ups:
+        every speed-up added since is switched off here (``tests/test_node_speed.py``
+        computes its reference values with these options). ``kw``: further options."""
+        return cls(**kw)
+
 
 @dataclass(eq=False)
 class WorkItem:
