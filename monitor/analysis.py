@@ -25,7 +25,8 @@ import numpy as np
 from .engine.config import EngineConfig
 from .engine.cylinder import CycleInputs
 from .signal.chain import AveragedCycle, SignalChain, SignalOptions
-from .signal.types import EdgeBatch, OperatingPoint, PressureCycle
+from .signal.oplabel import ModeInference, infer_mode
+from .signal.types import DataLoss, EdgeBatch, OperatingPoint, PressureCycle
 
 SOURCES = ("speed", "pressure", "both")
 
@@ -53,6 +54,10 @@ class Segment:
     t_start_ns: int = 0
     t_end_ns: int = 0
     transient_blocks: int = 0
+    #: the segment follows lost data (a ``DataLoss``: the reader's reason) before any
+    #: operating-point message: its operating point was inferred from its blocks
+    after_loss: str | None = None
+    inferred: ModeInference | None = None
 
     def add(self, block: AveragedCycle) -> None:
         if is_steady(block):
@@ -62,6 +67,9 @@ class Segment:
 
     @property
     def mode(self) -> str:
+        """The operating mode; ``"unknown"`` after lost data when the blocks did not tell."""
+        if self.inferred is not None and self.inferred.mode is None:
+            return "unknown"
         return self.op.mode
 
     def mean_omega(self) -> tuple[np.ndarray, float, int]:
@@ -235,15 +243,27 @@ def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = No
     cur = Segment(OperatingPoint(mode="fired"))
     have_op = False
     pending_rip = None
+
+    def close(seg: Segment) -> Segment:
+        if seg.after_loss is not None:
+            _label_after_loss(cfg, seg)
+        return seg
+
     for ev in events:
-        if isinstance(ev, OperatingPoint):
+        if isinstance(ev, (OperatingPoint, DataLoss)):
             for b in chain.flush(min_block_cycles):
                 cur.add(b)
-            if have_op or cur.blocks:
-                segs.append(cur)
-            cur = Segment(ev, t_start_ns=ev.log_time_ns)
-            have_op = True
-            chain.set_operating_point(ev)
+            if have_op or cur.blocks or cur.after_loss is not None:
+                segs.append(close(cur))
+            if isinstance(ev, DataLoss):
+                # what follows may be another operating point whose message was lost: a
+                # segment of its own, labelled from its data when it closes (never silently
+                # taken to be the phase before the loss)
+                cur = Segment(cur.op, t_start_ns=int(ev.log_time_ns or cur.t_end_ns), after_loss=ev.reason)
+            else:
+                cur = Segment(ev, t_start_ns=ev.log_time_ns)
+                have_op = True
+                chain.set_operating_point(ev)
             if learn:
                 idx = len(segs)
                 pending_rip = (reference or {}).get(idx)
@@ -261,8 +281,54 @@ def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = No
             cur.pressure.append(ev)
     for b in chain.finish() + chain.flush(min_block_cycles):
         cur.add(b)
-    segs.append(cur)
+    segs.append(close(cur))
     return segs, chain
+
+
+#: a segment after lost data keeps the operating point before the loss (its load, ignition,
+#: intake state) when the inferred mode is the same and its speed within this fraction
+SAME_OPERATING_POINT_SPEED = 0.05
+
+
+def _label_after_loss(cfg: EngineConfig, seg: Segment) -> None:
+    """The operating point of a segment after lost data, inferred from its steady blocks
+    (``monitor.signal.oplabel.infer_mode``). The same mode at the same speed as before the
+    loss keeps the operating point before it; otherwise a new one with the inferred mode and
+    the measured speed only (load, ignition, intake unknown); undecided: ``mode`` "unknown",
+    the segment is used as no phase."""
+    inf = infer_mode(seg.blocks, cfg.engine.cylinders)
+    seg.inferred = inf
+    prev = seg.op
+    if inf.mode is None:
+        return
+    same = (inf.mode == prev.mode and prev.speed_rpm is not None
+            and abs(inf.speed_rpm - prev.speed_rpm) <= SAME_OPERATING_POINT_SPEED * prev.speed_rpm)
+    if not same:
+        seg.op = OperatingPoint(mode=inf.mode, speed_rpm=round(inf.speed_rpm, 1), log_time_ns=seg.t_start_ns,
+                                extra={"inferred": True})
+
+
+def operating_point_findings(segs: list[Segment]) -> list[str]:
+    """One line per segment after lost data: the operating point inferred for it, and why."""
+    out = []
+    for f in inferred_operating_points(segs):
+        what = (f"taken as {f['mode']}" if f["mode"] != "unknown"
+                else "not used (neither cranking, motored nor fired could be told)")
+        out.append(f"operating_point_inferred: segment {f['segment']} follows lost data ({f['after']}); "
+                   f"its operating point is inferred from the data, {what}: {f['reason']}")
+    return out
+
+
+def inferred_operating_points(segs: list[Segment]) -> list[dict]:
+    """The data-quality findings ``operating_point_inferred`` of segments after lost data."""
+    out = []
+    for i, s in enumerate(segs):
+        if s.after_loss is None or s.inferred is None:
+            continue
+        out.append({"kind": "operating_point_inferred", "segment": i, "mode": s.mode,
+                    "operating_point": s.op.to_json() if s.mode != "unknown" else None,
+                    "after": s.after_loss, **{k: v for k, v in s.inferred.to_json().items() if k != "mode"}})
+    return out
 
 
 @dataclass
@@ -420,6 +486,11 @@ def data_quality(rec, chain: SignalChain) -> dict:
         findings.append(f"{rec.skipped_messages} messages could not be read and were skipped")
     if not rec.engine_from_recording:
         findings.append("no /engine/config in the recording: the default engine was used")
+    losses = sum(isinstance(e, DataLoss) for e in getattr(rec, "events", ()))
+    if losses:
+        findings.append(f"operating_point_inferred: messages were lost at {losses} place(s); the operating point of "
+                        f"the data after each is inferred from the data (speed level, firing-order ripple), not "
+                        f"read from a message")
     for k, v in counters.items():
         if v:
             findings.append(f"signal chain: {v} {k.replace('_', ' ')}")
@@ -570,7 +641,8 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
     sig = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
     segs, chain = segment_events(cfg, rec.events, sig)
     quality = data_quality(rec, chain)
-    problems = problems + [f for f in quality["findings"] if f not in problems and not f.startswith(("error ", "warning ", "info "))]
+    problems = problems + [f for f in quality["findings"] if f not in problems and not f.startswith(
+        ("error ", "warning ", "info ", "operating_point_inferred"))]  # the last per segment, below
     if progress:
         progress("signal chain", 0.2)
     # -- compression ratio from cranking ---------------------------------------------------
@@ -657,7 +729,10 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
             + (f"; {'; '.join(quality['findings'])}" if quality["findings"] else ""))
     seg_info = [{"mode": s.mode, "blocks": len(s.blocks), "transient_blocks": s.transient_blocks,
                  "cycles": int(sum(b.cycles_used for b in s.blocks)),
-                 "speed_rpm": s.op.speed_rpm, "pressure_cycles": len(s.pressure)} for s in segs]
+                 "speed_rpm": s.op.speed_rpm, "pressure_cycles": len(s.pressure)}
+                | ({"operating_point_inferred": s.inferred.to_json()} if s.inferred is not None else {})
+                for s in segs]
+    problems = problems + operating_point_findings(segs)
     return AnalysisResult(path=str(path), engine=cfg.engine.name, segments=seg_info, compression_ratio=cr,
                           cranking=cranking, fired=fired, wheel=wheel, problems=problems,
                           wall_time_s=time.perf_counter() - t0)

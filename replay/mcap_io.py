@@ -58,7 +58,7 @@ from monitor.acquisition.frames import (
     is_crank_edge,
 )
 from monitor.engine.config import EngineConfig, EngineConfigError, default_engine, engine_from_dict
-from monitor.signal.types import EdgeBatch, OperatingPoint, PressureCycle
+from monitor.signal.types import DataLoss, EdgeBatch, OperatingPoint, PressureCycle
 from replay import schemas as S
 
 __all__ = [
@@ -637,11 +637,13 @@ class _Scanner:
             data = self._decompress(compression, cdata, usize)
         except Exception as exc:  # noqa: BLE001 - any decompressor failure means a corrupt chunk
             self.report(Problem("error", "corrupt_chunk", f"chunk ({compression or 'uncompressed'}, "
-                                f"{dlen} bytes) does not decompress ({exc}); its messages are lost", offset=pos))
+                                f"{dlen} bytes) does not decompress ({exc}); its messages are lost"
+                                f"{_span_text(start, end)}", offset=pos, log_time_ns=_span_start(start, end)))
             return
         if ucrc and zlib.crc32(data) != ucrc:
             self.report(Problem("error", "corrupt_chunk",
-                                "chunk fails its CRC (data corrupted); its messages are lost", offset=pos))
+                                f"chunk fails its CRC (data corrupted); its messages are lost{_span_text(start, end)}",
+                                offset=pos, log_time_ns=_span_start(start, end)))
             return
         view = data
         p, n = 0, len(data)
@@ -1094,8 +1096,9 @@ class Recording:
     ``engine``: the engine in effect (from ``/engine/config`` merged on the defaults, or the
     defaults when the topic is missing: then ``engine_from_recording`` is False and
     ``problems`` holds a ``missing_config`` warning). ``events``: the data events in file
-    order (engine configs, operating points, edge batches, pressure cycles; no truth, no
-    problems). ``truth``: ``/truth/...`` messages, kept apart. ``complete``: the file ended
+    order (engine configs, operating points, edge batches, pressure cycles, and a
+    :class:`~monitor.signal.types.DataLoss` marker where messages were lost that may have held
+    an operating point; no truth, no problems). ``truth``: ``/truth/...`` messages, kept apart. ``complete``: the file ended
     with its data-end/footer; ``truncated``: it was cut off.
     """
 
@@ -1144,6 +1147,23 @@ class Recording:
         return [p for p in self.problems if p.severity == "warning"]
 
 
+def _span_start(start: int, end: int) -> int | None:
+    """A chunk header's message start time, when the header's time span is plausible."""
+    return int(start) if 0 <= start <= end < 2**63 else None
+
+
+def _span_text(start: int, end: int) -> str:
+    if _span_start(start, end) is None:
+        return ""
+    return f" (log time {start / 1e9:.3f}..{end / 1e9:.3f} s by the chunk header)"
+
+
+def _loses_operating_points(p: Problem) -> bool:
+    """Whether a reader problem may have lost an operating-point message: an error not tied
+    to another topic (a corrupt chunk or record, a resync) or one on the operating-point topic."""
+    return p.severity == "error" and p.topic in (None, S.TOPIC_OPERATING_POINT) and p.kind not in ("profile",)
+
+
 def read_recording(path: str | os.PathLike, *, can_batch_edges: int = 256,
                    can_batch_span_ns: int | None = 100_000_000) -> Recording:
     """Read a whole recording (see the module docstring for what it survives)."""
@@ -1159,6 +1179,11 @@ def read_recording(path: str | os.PathLike, *, can_batch_edges: int = 256,
             edges.append(ev)
             events.append(ev)
         elif isinstance(ev, Problem):
+            # where messages were lost, an operating-point change may have been among them: a
+            # marker in the event stream tells the analysis to infer the operating point of
+            # the data after it (monitor.analysis.segment_events)
+            if _loses_operating_points(ev):
+                events.append(DataLoss(f"{ev.kind}: {ev.message}", ev.log_time_ns))
             continue
         elif isinstance(ev, TruthMessage):
             truth.append(ev)

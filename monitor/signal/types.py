@@ -105,3 +105,13 @@ class PressureCycle:
     step_deg: float
     pressure_pa: np.ndarray
     log_time_ns: int = 0
+
+
+@dataclass(frozen=True)
+class DataLoss:
+    """Recording data lost at this point of the stream (a corrupt chunk or record, an
+    operating-point message that could not be read): whatever it held, an operating-point
+    change among it, is unknown. ``reason``: the reader's problem; ``log_time_ns`` where known."""
+
+    reason: str
+    log_time_ns: int | None = None
