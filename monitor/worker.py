@@ -99,6 +99,17 @@ class IdentifyOptions:
     the dependence of the IVC state on CF_alpha_w.
     ``fit``: options of the full fit (:class:`~monitor.identify.speed.SpeedFitOptions`);
     None = its defaults. ``cranking_per_cylinder``: one compression ratio per cylinder.
+
+    Speed-ups of the whole-recording replay (issue 15; ``IdentifyOptions.reference()`` turns
+    them all off, the path before them). ``warm_jacobian``: a full fit of a block of the same
+    operating point as the previous full fit starts from that fit's Jacobian
+    (``fit_speed(jacobian=...)``: Broyden-updated one-sweep LM steps, then confirmed with the
+    full periodic model and a fresh Jacobian; d residual / dx does not depend on the measured
+    trace, so the previous block's is close). ``cranking_stderr_tol``: the compression-ratio
+    fit stops when its next step is below this fraction of its standard error (None: the LM's
+    ftol/xtol only; it then took up to 60 evaluations of steps at the periodic model's noise).
+    ``linear_measurement``: the measurement operator as one precomputed matrix
+    (:class:`LinearMeasurement`, the same numbers to 1e-13).
     """
 
     strategy: str = "reuse"
@@ -111,6 +122,9 @@ class IdentifyOptions:
     refine_steps: int = 1
     fit: object = None
     cranking_per_cylinder: bool = False
+    warm_jacobian: bool = True
+    cranking_stderr_tol: float | None = 0.02
+    linear_measurement: bool = True
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
@@ -130,6 +144,9 @@ class IdentifyOptions:
         if isinstance(self.refine_steps, bool) or not isinstance(self.refine_steps, int) \
                 or not 0 <= self.refine_steps <= 5:
             bad("refine_steps", f"must be an integer in 0..5, got {self.refine_steps!r}")
+        if self.cranking_stderr_tol is not None and (isinstance(self.cranking_stderr_tol, bool) or not isinstance(
+                self.cranking_stderr_tol, (int, float)) or not 0 < self.cranking_stderr_tol < 1):
+            bad("cranking_stderr_tol", f"must be None or a number in (0, 1), got {self.cranking_stderr_tol!r}")
         if self.fit is not None:
             from .identify.speed import SpeedFitOptions
 
@@ -141,7 +158,7 @@ class IdentifyOptions:
         """The identification path of commit 343ed7f, before the issue-15 replay speed-ups:
         every speed-up added since is switched off here (``tests/test_node_speed.py``
         computes its reference values with these options). ``kw``: further options."""
-        return cls(**kw)
+        return cls(**{"warm_jacobian": False, "cranking_stderr_tol": None, "linear_measurement": False, **kw})
 
 
 @dataclass(eq=False)
@@ -256,6 +273,73 @@ def base_result(item: WorkItem, status: str = "ok", **kw) -> BlockResult:
                        status=status, **kw)
 
 
+class LinearMeasurement:
+    """:class:`monitor.identify.measurement.MeasurementOperator` (no tooth errors) as one
+    precomputed matrix: the same numbers to rounding, about a tenth of the time.
+
+    Every stage of that operator but one reciprocal is linear in the slowness y = 1/omega:
+    the periodic cubic spline through y and its antiderivative at the (fixed) edge angles
+    give the edge times t = M y; ``signal.resample.cubic_speed``'s derivative of the local
+    four-edge cubics is t' = D t with weights that depend on the angles only (Lagrange
+    derivative weights; the offset t_q it subtracts drops out since they sum to zero);
+    omega = 1 deg / t'; then the smoothing spline's FFT filter. So omega_reported =
+    filter(1 deg / (K y)) with K = D M (720 x 720), built once per wheel layout from the
+    same ``CubicSpline`` applied to the unit vectors (``tests/test_node_speed.py``: equal
+    to the operator to 1e-12 relative).
+    """
+
+    _cache: dict = {}
+    _lock = threading.Lock()
+
+    def __init__(self, cfg: EngineConfig, smoothing_lambda: float = 0.0):
+        from .identify.measurement import MeasurementOperator
+
+        self._op = MeasurementOperator(cfg, smoothing_lambda)
+        self.lam = self._op.lam
+        self._filt = self._op._filt
+        key = self._op.edges.tobytes()
+        with self._lock:
+            K = self._cache.get(key)
+            if K is None:
+                K = self._cache[key] = self._build(self._op)
+                if len(self._cache) > 8:  # a few wheels per process at most
+                    self._cache.pop(next(iter(self._cache)))
+        self._K = K
+
+    @staticmethod
+    def _build(op) -> np.ndarray:
+        from scipy.interpolate import CubicSpline
+
+        n = 720
+        Y = np.vstack([np.eye(n), np.eye(n)[:1]])  # the periodic spline's 721 knots: y_720 = y_0
+        tint = CubicSpline(np.arange(n + 1.0), Y, bc_type="periodic").antiderivative()
+        per = tint(float(n))  # (720,): the cycle time as a row
+        e = op.edges
+        k = np.floor(e / 720.0)
+        M = (tint(e - 720.0 * k) + k[:, None] * per[None, :]) * np.radians(1.0)  # edge times t = M y
+        g = op.grid
+        q = np.searchsorted(e, g, side="right") - 1
+        idx = q[:, None] + np.arange(-1, 3)[None, :]
+        x = e[idx] - g[:, None]
+        D = np.zeros((g.size, e.size))
+        rows = np.arange(g.size)
+        for i in range(4):  # cubic_speed's Lagrange derivative weights at x = 0
+            others = [m for m in range(4) if m != i]
+            den = np.prod([x[:, i] - x[:, m] for m in others], axis=0)
+            z = -x
+            num = sum(np.prod([z[:, l] for l in others if l != m], axis=0) for m in others)
+            np.add.at(D, (rows, idx[:, i]), num / den)
+        return D @ M
+
+    def __call__(self, omega_rad_s: np.ndarray, tooth_error_deg: np.ndarray | None = None) -> np.ndarray:
+        if tooth_error_deg is not None:
+            return self._op(omega_rad_s, tooth_error_deg)
+        out = np.radians(1.0) / (self._K @ (1.0 / np.asarray(omega_rad_s, dtype=float)))
+        if self._filt is not None:
+            out = np.fft.irfft(np.fft.rfft(out) * self._filt, 720)
+        return out
+
+
 # ------------------------------------------------------------------------------------ memory
 
 @dataclass
@@ -334,6 +418,8 @@ class Identifier:
         self.memory = memory or SessionMemory()
         self.on_model_eval = on_model_eval
         self._ref: _Reference | None = None
+        # the latest full fit's Jacobian: (op_id, cfg_id, inputs, jacobian), see warm_jacobian
+        self._warm_jac: tuple | None = None
         self.last_refusal: str | None = None
         self.full_fits = 0
         self.reuse_steps = 0
@@ -343,7 +429,7 @@ class Identifier:
     def _measurement(self, cfg: EngineConfig, lam: float):
         from .identify.measurement import MeasurementOperator
 
-        op = MeasurementOperator(cfg, lam)
+        op = LinearMeasurement(cfg, lam) if self.options.linear_measurement else MeasurementOperator(cfg, lam)
         hook = self.on_model_eval
         if hook is None:
             return op
@@ -383,9 +469,15 @@ class Identifier:
 
         t0 = time.perf_counter()
         cfg = item.cfg
-        cf = fit_compression_ratio(cfg, item.omega_rad_s, inputs_for(item.op, fired=False),
-                                   per_cylinder=self.options.cranking_per_cylinder,
-                                   measurement=self._measurement(cfg, item.smoothing_lambda))
+        if self.options.cranking_stderr_tol is None:
+            cf = fit_compression_ratio(cfg, item.omega_rad_s, inputs_for(item.op, fired=False),
+                                       per_cylinder=self.options.cranking_per_cylinder,
+                                       measurement=self._measurement(cfg, item.smoothing_lambda))
+        else:
+            cf = _fit_compression_ratio_stopped(cfg, item.omega_rad_s, inputs_for(item.op, fired=False),
+                                                self.options.cranking_per_cylinder,
+                                                self._measurement(cfg, item.smoothing_lambda),
+                                                self.options.cranking_stderr_tol)
         self.cranking_fits += 1
         self.memory.count("cranking_fits")
         self.memory.add_cranking(item.op_id, cf.compression_ratio, item.cycles_used)
@@ -447,7 +539,15 @@ class Identifier:
         fo = self._fit_options()
         model = SpeedModel(cfg_id, replace(inputs, speed_rpm=speed), fo)
         meas = self._measurement(cfg_id, item.smoothing_lambda)
-        fit = fit_speed(cfg_id, item.omega_rad_s, inputs, start=start, options=fo, model=model, measurement=meas)
+        jac = None
+        w = self._warm_jac
+        if self.options.warm_jacobian and start is not None and w is not None and w[0] == item.op_id \
+                and w[1] == cfg_id and w[2] == inputs:
+            jac = w[3]  # d residual / dx does not depend on the measured trace: a close start Jacobian
+        fit = fit_speed(cfg_id, item.omega_rad_s, inputs, start=start, options=fo, model=model, measurement=meas,
+                        jacobian=jac)
+        if fit.fit.jacobian is not None:
+            self._warm_jac = (item.op_id, cfg_id, inputs, np.array(fit.fit.jacobian))
         self.full_fits += 1
         self.memory.count("full_fits")
         n = cfg_id.engine.cylinders
@@ -616,6 +716,39 @@ class Identifier:
                            compression_ratio=float(cfg_id.engine.compression_ratio), iterations=0,
                            model_evaluations=n * o.refine_steps, warm_start=True,
                            fit_wall_time_s=time.perf_counter() - t0, warnings=notes)
+
+
+def _fit_compression_ratio_stopped(cfg: EngineConfig, omega_rad_s: np.ndarray, op: CycleInputs, per_cylinder: bool,
+                                   measurement, stderr_tol: float):
+    """:func:`monitor.identify.cranking.fit_compression_ratio` (same model, start, bounds,
+    finite differences and measurement operator) with the LM's standard-error stop
+    (``lm.fit(stderr_tol=...)``): it ends when the next step would move the compression
+    ratio by less than ``stderr_tol`` of its standard error. Without it the fit went on
+    with steps of 1e-4 standard errors against the periodic model's own noise (foreign
+    recordings: 61 residual evaluations instead of 9; the ratio moved 0.08 standard errors
+    in those steps, within their noise)."""
+    from .identify.cranking import CrankingFit, CrankingModel, cycle_mean_speed_rpm
+    from .identify.lm import fit
+
+    om = np.asarray(omega_rad_s, dtype=float)
+    op = replace(op, speed_rpm=cycle_mean_speed_rpm(om))
+    model = CrankingModel(cfg, op)
+    n = cfg.engine.cylinders
+    cr0 = cfg.engine.compression_ratio
+    x0 = np.full(n if per_cylinder else 1, cr0)
+
+    def residual(x):
+        return om - measurement(model.omega(x if per_cylinder else np.full(n, x[0])))
+
+    names = [f"compression_ratio_{i + 1}" for i in range(n)] if per_cylinder else ["compression_ratio"]
+    r = fit(residual, x0, x0 * 0.85, x0 * 1.15, names, diff_step=1e-4, count_model=lambda: model.runs,
+            stderr_tol=stderr_tol)
+    crs = list(map(float, r.x)) if per_cylinder else [float(r.x[0])] * n
+    sim = measurement(model.omega(crs))
+    res = om - sim
+    return CrankingFit(compression_ratio=float(np.mean(r.x)), compression_ratio_per_cylinder=crs,
+                       stderr=list(map(float, r.stderr)), fit=r, omega_sim_rad_s=sim,
+                       residual_rms_rad_s=float(np.sqrt(np.mean(res ** 2))))
 
 
 # ------------------------------------------------------------------------------------ worker thread

@@ -119,3 +119,22 @@ def test_final_table_within_the_fit_tolerance(runs):
             tol = TOL_SE * float(np.median(se[(cyl, p)]))
             assert abs(rows_new[cyl][f"{p}_mean"] - row[f"{p}_mean"]) <= tol, (cyl, p)
             assert rows_new[cyl][f"n_{p}"] == row[f"n_{p}"]
+
+
+def test_linear_measurement_equals_the_operator():
+    """The worker's precomputed measurement matrix reports what MeasurementOperator does
+    (to rounding), smoothed or not, on a fired-like and a cranking-like trace."""
+    from monitor.engine.config import load_engine
+    from monitor.identify.measurement import MeasurementOperator
+    from monitor.worker import LinearMeasurement
+
+    cfg = load_engine()
+    phi = np.radians(np.arange(720.0))
+    for mean, amp in ((300.0, 0.01), (26.0, 0.19)):
+        om = mean * (1 + amp * np.sin(2 * phi) + 0.3 * amp * np.cos(4 * phi + 0.3) + 0.05 * amp * np.sin(14 * phi))
+        for lam in (0.0, 3.0, 50.0):
+            ref = MeasurementOperator(cfg, lam)(om)
+            new = LinearMeasurement(cfg, lam)(om)
+            assert np.max(np.abs(new - ref) / ref) < 1e-12, (mean, lam)
+    err = np.linspace(-0.01, 0.01, int(cfg.wheel.teeth) - int(cfg.wheel.missing))
+    assert np.array_equal(LinearMeasurement(cfg, 1.0)(om, err), MeasurementOperator(cfg, 1.0)(om, err))

@@ -93,6 +93,10 @@ def fit(residual: Callable[[np.ndarray], np.ndarray], x0: Sequence[float], lower
     if np.any(lo >= hi):
         bad = [n for n, a, b in zip(names, lo, hi) if a >= b]
         raise ValueError(f"empty bounds for {bad}")
+    # a start on a bound that came back from the scaled solver (z * scale) may sit a rounding
+    # error outside it (a previous fit's result on its bound, as speed._fit_warm restarts from)
+    eps = 1e-12 * np.maximum(np.abs(lo), np.abs(hi))
+    x0 = np.where((x0 < lo) & (x0 >= lo - eps), lo, np.where((x0 > hi) & (x0 <= hi + eps), hi, x0))
     if np.any((x0 < lo) | (x0 > hi)):
         bad = [n for n, v, a, b in zip(names, x0, lo, hi) if not a <= v <= b]
         raise ValueError(f"start values outside their bounds: {bad}")
