@@ -759,6 +759,8 @@ class BatchReport:
     skipped_reasons: dict[str, str] = field(default_factory=dict)
     failures: dict[str, str] = field(default_factory=dict)
     warmup: list[dict] = field(default_factory=list)
+    #: inputs (paths, directories, patterns) that named no recording -> why; the batch ran without them
+    inputs_not_found: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return _jsonable(dataclasses.asdict(self))
@@ -781,7 +783,8 @@ def _local_cluster(n_workers: int, numba_cache_dir: str | None):
 def run_batch(recordings: Iterable[str | os.PathLike], out_dir: str | os.PathLike, *,
               scheduler: str | None = None, workers: int | None = None, options: BatchOptions | None = None,
               client=None, force: bool = False, retry_failed: bool = False, progress: bool | Any = True,
-              plots: bool = True, timeout_s: float = 30.0) -> BatchReport:
+              plots: bool = True, timeout_s: float = 30.0,
+              inputs_not_found: dict[str, str] | None = None) -> BatchReport:
     """Identify (and diagnose) every recording, skipping up-to-date ones; write records, table, plots.
 
     ``recordings``: paths, directories or glob patterns (:func:`expand_inputs`). ``scheduler``:
@@ -790,9 +793,12 @@ def run_batch(recordings: Iterable[str | os.PathLike], out_dir: str | os.PathLik
     batch waits until that many workers are connected. ``timeout_s``: for connecting to a
     remote scheduler and for that wait. ``progress``: True (tqdm bar on stderr),
     False, or a file to draw the bar on. A failing recording gives an error record and row, never
-    an exception; errors of the batch itself raise :class:`BatchError`.
+    an exception; errors of the batch itself raise :class:`BatchError`. ``inputs_not_found``:
+    inputs the caller dropped because they named no recording (input -> reason, see
+    ``monitor.commands.batch.expand_each``); listed in the report and ``batch.json``.
     """
     t_start = time.perf_counter()
+    missing = {str(k): str(v) for k, v in (inputs_not_found or {}).items()}
     options = options or BatchOptions()
     paths = expand_inputs(recordings)
     mode = "client" if client is not None else parse_scheduler(scheduler)
@@ -930,6 +936,7 @@ def run_batch(recordings: Iterable[str | os.PathLike], out_dir: str | os.PathLik
                          failed=len(failures), tasks_submitted=n_submitted,
                          wall_s=time.perf_counter() - t_start, setup_s=setup_s, table=str(table),
                          records=[str(record_path(out, p)) for p in paths], plots=[str(p) for p in plot_paths],
-                         task_wall_s=task_times, skipped_reasons=reasons, failures=failures, warmup=warm)
+                         task_wall_s=task_times, skipped_reasons=reasons, failures=failures, warmup=warm,
+                         inputs_not_found=missing)
     _write_json_atomic(out / "batch.json", report.to_json())
     return report

@@ -99,3 +99,40 @@ def test_sigterm_in_process_becomes_an_interrupt_once():
     assert interrupt_exit_code(ei.value) == 143
     assert signal.getsignal(signal.SIGTERM) is before
     assert interrupt_exit_code(KeyboardInterrupt()) == 130
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_live_interrupted_exits_like_every_command(tmp_path, sig, code):
+    """``monitor live`` ended by Ctrl-C exited 0 (SIGTERM 143): now 130 / 143, the convention
+    of docs/bad-input.md; the recording and the log are finished first. python-can's virtual
+    bus (no kernel CAN here); the signal goes once the command says it listens."""
+    rec, log = tmp_path / "live.mcap", tmp_path / "log"
+    cli = "import sys; from monitor.cli import main; sys.exit(main())"
+    proc = subprocess.Popen([sys.executable, "-c", cli, "live", "--interface", "virtual", "--channel",
+                             f"h1-live-{os.getpid()}-{code}", "--record", str(rec), "--duration", "600",
+                             "--mode", "fired", "--no-progress", "--headless", "--log", str(log)],
+                            cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
+    try:
+        lines = []
+        for line in proc.stderr:  # blocks until the command prints or ends; no clock involved
+            lines.append(line)
+            if "listening on virtual" in line:
+                break
+        assert proc.poll() is None, "".join(lines)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    err = "".join(lines) + err
+    assert proc.returncode == code, err[-2000:]
+    assert "Traceback" not in err
+    from replay.mcap_io import RecordingReader
+
+    rd = RecordingReader(rec)
+    list(rd)
+    assert rd.complete, "the recording is closed (summary and footer)"
+    run = json.loads((log / "summary.json").read_text())["run"]
+    assert run["interrupted"] is True and run["interrupted_by"] == signal.Signals(sig).name

@@ -59,7 +59,7 @@ def test_replay_command_errors_are_clear(tmp_path, capsys, cranking_session):
 
 def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp_path, capsys):
     """``monitor live`` on a virtual bus while a thread sends the session; Ctrl-C (an
-    interrupt of the main thread) ends it: exit code 0, the recording is complete (summary
+    interrupt of the main thread) ends it: exit code 130 (interrupted, as every command; issue 19), the recording is complete (summary
     and footer) and holds every frame sent, with the engine and the operating point given
     on the command line, and it replays to the same edges."""
     import can
@@ -112,7 +112,7 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
         tx.shutdown()
     th.join(5)
     assert done.is_set()
-    assert rc == 0
+    assert rc == 130
     err = capsys.readouterr()
     assert "recorded" in err.err and "crank-monitor run summary" in err.out
     rd = RecordingReader(rec)

@@ -1,7 +1,8 @@
 """``monitor batch PATH_OR_GLOB...``: identification and diagnosis of many recordings on Dask.
 
 Results go to ``--out``: ``results.parquet`` (one row per recording, fired segment and
-cylinder), ``records/*.json`` (one per recording), ``plots/*.png`` and ``batch.json``. A re-run
+cylinder), ``records/*.json`` (one per recording), ``plots/*.png`` and ``batch.json`` (it
+lists the inputs that named no recording, with the reason, under ``inputs_not_found``). A re-run
 skips recordings whose results are present and current (mtime and content key). Exit status:
 0 all recordings analysed, 1 some failed (their error rows are in the table) or some paths
 named no recording (reported on stderr, the others still run), 2 bad input (no recording at
@@ -65,14 +66,12 @@ def run(args: argparse.Namespace) -> int:
         report = run_batch(recordings, args.out, scheduler=args.scheduler, workers=args.workers,
                            options=BatchOptions(diagnose=not args.no_diagnose, cycles_per_block=args.cycles_per_block), force=args.force,
                            retry_failed=args.retry_failed, progress=not args.no_progress and not args.json,
-                           plots=not args.no_plots, timeout_s=args.timeout)
+                           plots=not args.no_plots, timeout_s=args.timeout, inputs_not_found=missing)
     except BatchError as exc:
         print(f"monitor batch: error: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        out = report.to_json()
-        out["inputs_not_found"] = missing  # item -> why (not in batch.json: replay/batch.py writes that)
-        json.dump(out, sys.stdout, allow_nan=False)
+        json.dump(report.to_json(), sys.stdout, allow_nan=False)  # with inputs_not_found, as batch.json
         sys.stdout.write("\n")
     else:
         print(f"{report.recordings} recordings: {report.run} analysed, {report.skipped} up to date, "

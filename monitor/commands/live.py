@@ -7,7 +7,10 @@ point: give the known set point with ``--mode``/``--ignition-deg-btdc``/... (rec
 ``/bench/operating_point``); otherwise blocks below ``--cranking-max-rpm`` are cranking and
 the rest fired. The session ends with Ctrl-C, after ``--duration`` seconds or after
 ``--idle-timeout`` seconds without frames; the recording is always closed cleanly
-(summary and footer written), queued blocks are reported as skipped on Ctrl-C.
+(summary and footer written), queued blocks are reported as skipped on Ctrl-C. Exit status:
+0 the session ended by ``--duration`` / ``--idle-timeout``, 2 bad input (the bus cannot be
+opened, a bad flag), 130 / 143 / 129 ended by SIGINT (Ctrl-C) / SIGTERM / SIGHUP (the
+recording and log are finished first), as every command.
 ``--diagnose-every N`` (shared with ``monitor replay``; default 6, 0 = off) runs the
 diagnosis in a low-priority background thread on the latest steady fired blocks; on Ctrl-C
 a running diagnosis gets two seconds, then its result is dropped (counted).
@@ -123,12 +126,15 @@ def run(args: argparse.Namespace) -> int:
         source = CanEdgeSource(args.interface, args.channel, args.bitrate, keep_cam=bool(cfg.wheel.cam_sensor),
                                frame_hook=rec.hook if rec else None)
         source.start()  # raises (clear message) when the bus cannot be opened
-        print(f"monitor live: listening on {args.interface}:{args.channel} (Ctrl-C to stop)", file=sys.stderr)
         node.open()
         if op is not None:
             node.process(op)
         try:
+            # said once the node is ready: an interrupt from here on ends the session cleanly
+            print(f"monitor live: listening on {args.interface}:{args.channel} (Ctrl-C to stop)", file=sys.stderr)
             interrupted = run_session(source, node, duration_s=args.duration, idle_timeout_s=args.idle_timeout)
+        except KeyboardInterrupt as exc:
+            interrupted = exc
         finally:
             source.close()
     except BaseException:
@@ -149,5 +155,6 @@ def run(args: argparse.Namespace) -> int:
         "recorded_frames": rec.frames if rec else None})
     report(node, summary)
     write_summary_json(args.summary_json, summary)
-    # Ctrl-C is how an operator ends a live session: a normal end (0); SIGTERM / SIGHUP: 143 / 129
-    return interrupt_exit_code(interrupted) if interrupted and getattr(interrupted, "signum", None) else 0
+    # the exit-code convention of every command (docs/bad-input.md): interrupted is 130 (Ctrl-C,
+    # SIGINT), 143 (SIGTERM), 129 (SIGHUP), even though the session was closed cleanly
+    return interrupt_exit_code(interrupted) if interrupted else 0
