@@ -17,7 +17,7 @@ from monitor.diagnose.evaluate import fired_truth, gain_of, make_recording
 from monitor.diagnose.model import apply_torsion, crank_torsion_transfer, split_inertia, torsion_transfer
 from monitor.diagnose.run import diagnose_recording
 from monitor.diagnose.signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum,
-                                         pressure_channel_summary, pressure_imep)
+                                         pressure_channel_summary, pressure_imep, pressure_imep_targets)
 
 
 def test_a_level_trend_through_a_block_is_taken_out_of_its_mean_cycle():
@@ -239,6 +239,31 @@ def test_pressure_imep_is_the_models_net_imep_and_ignores_an_offset(engine):
     assert np.allclose(imep[1], r.imep_net_pa, rtol=2e-4)
     s = pressure_channel_summary({1: np.r_[imep[1], 0.01 * imep[1][:1]]})
     assert s["cylinders"][1]["misfiring_cycles"] == 1 and abs(s["imep_bar"] - r.imep_net_pa / 1e5) < 1e-3
+
+
+def test_pressure_imep_targets_uncertainty_from_the_tdc_and_gain(engine):
+    """The measured IMEP a fit must reproduce: the burning cycles' mean (offset-free), with
+    an uncertainty from the TDC assignment (the IMEP's change per degree of shift, measured
+    on the cycles) and the gain, in quadrature with the statistics."""
+    from monitor.engine.cylinder import CycleInputs, CycleModel
+    from monitor.signal.types import PressureCycle
+
+    r = CycleModel(engine).run(CycleInputs(speed_rpm=3000.0))
+    win = np.roll(np.asarray(r.pressure_pa), 360)
+    cyc = [PressureCycle(cylinder=3, cycle=i, angle_start_deg=-360.0, step_deg=1.0, pressure_pa=win + 1e4 * i)
+           for i in range(4)]
+    cyc.append(PressureCycle(cylinder=3, cycle=9, angle_start_deg=-360.0, step_deg=1.0, pressure_pa=0.05 * win))
+    t = pressure_imep_targets(engine, cyc)[3]
+    assert t["cycles"] == 4  # the cycle that did not burn is left out
+    assert t["imep_pa"] == pytest.approx(r.imep_net_pa, rel=2e-4)
+    # the per-degree sensitivity against shifting the window's angles by one degree
+    shifted = [PressureCycle(cylinder=3, cycle=0, angle_start_deg=-359.0, step_deg=1.0, pressure_pa=win)]
+    d1 = pressure_imep(engine, shifted)[3][0] - r.imep_net_pa
+    assert t["imep_per_deg_tdc_pa"] == pytest.approx(d1, rel=0.05)
+    expect = math.hypot(0.5 * t["imep_per_deg_tdc_pa"], 0.01 * t["imep_pa"])
+    assert t["sigma_pa"] == pytest.approx(expect, rel=1e-6)  # identical cycles: no statistical part
+    loose = pressure_imep_targets(engine, cyc, tdc_sigma_deg=1.0)[3]
+    assert loose["sigma_pa"] > t["sigma_pa"]
 
 
 @pytest.mark.slow

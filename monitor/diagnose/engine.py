@@ -51,10 +51,14 @@ from ..signal.smoothing import periodic_smoothing_spline
 from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, runout_amplitude,
                     tooth_rms_deg, wheel_basis)
 from .signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum,
-                         pressure_channel_summary, pressure_imep, signature_text, window_energy)
+                         pressure_channel_summary, pressure_imep, pressure_imep_targets, signature_text,
+                         window_energy)
 
 CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
-          "tooth_pitch", "runout", "load_ripple", "heat_transfer")
+          "tooth_pitch", "runout", "load_ripple", "heat_transfer", "combustion_efficiency")
+# lowest combustion efficiency the candidate may take (Heywood 1988, fig. 3-9: 0.95-0.98 for
+# stoichiometric and lean SI engines, falling fast only in rich mixtures)
+COMBUSTION_EFFICIENCY_MIN = 0.8
 # held-out chi2 gain of half a noise variance per effective point (about 30 chi2 units on a
 # 60-point trace). Set with the old noise estimate (which held the halves' level difference):
 # at 1.0, heat-transfer changes of 30 % scored 0.73-0.92 and went unnamed. Re-measured with the
@@ -158,6 +162,11 @@ class DiagnosisInput:
     wheel_reference_cr: float | None = None
     # net IMEP of every fired cycle in the pressure channel, per cylinder, when recorded
     pressure_imep_pa: dict | None = None
+    # per cylinder: the measured net IMEP of the burning cycles and its uncertainty
+    # (``signatures.pressure_imep_targets``): one more residual of every fit, so the
+    # combustion side is pinned by the pressure and the measured load torque then tells the
+    # mechanical side (friction) apart - the pressure-to-speed split
+    pressure_imep_targets: dict | None = None
     # revolution orders the chain's wheel estimate left uncorrected (learned while firing
     # without a pressure channel): a free wheel pattern there in every fit (chain mode)
     wheel_free_orders: tuple = ()
@@ -224,6 +233,7 @@ class Diagnoser:
         self.sigma_tm = torque_sigma_nm(data.motored_load_torque_nm)
         self.timings: dict[str, float] = {}
         self._bases: dict[tuple, np.ndarray] = {}
+        self._dv: dict[float, np.ndarray] = {}
         self._base_om = None
         # the smoothed trace holds about df independent values, not 720 (the smoothing spline's
         # effective degrees of freedom): its chi2 is scaled by df / 720, so that the single
@@ -285,6 +295,7 @@ class Diagnoser:
         tail = []
         if self.sigma_t is not None and spec.fit_torque:
             tail.append((d.load_torque_nm - tf) / self.sigma_t)
+        tail += self._imep_rows(P)
         if self.wheel_ref is not None and self.sigma_tm is not None:
             tail.append((d.motored_load_torque_nm - self._motored_ripple(P)[1]) / self.sigma_tm)
         if ym is not None:
@@ -305,6 +316,33 @@ class Diagnoser:
             r = b
         r = np.concatenate([r, np.asarray(tail, dtype=float)])
         return (r, coef) if return_coef else r
+
+    def _cycle_imep_pa(self, p: np.ndarray, cr: float) -> float:
+        """Net IMEP of a 720-point model pressure cycle (the cylinder's own angles)."""
+        dv = self._dv.get(cr)
+        if dv is None:
+            from ..engine.geometry import volume_array
+
+            geom = Geometry.from_config(self.d.cfg, cr)
+            v = volume_array(np.radians(np.arange(720.0)), geom)
+            dv = self._dv[cr] = ((np.roll(v, -1) - v) / geom.displacement_m3)
+        return float(np.sum(0.5 * (p + np.roll(p, -1)) * dv))
+
+    def _imep_rows(self, P: Params) -> list[float]:
+        """The pressure channel's measured net IMEP against the hypothesis' (burning cycles,
+        per measured cylinder), in units of its uncertainty; none without a channel."""
+        tg = self.d.pressure_imep_targets
+        if not tg or self.model.motored:
+            return []
+        cr = float(P.compression_ratio or self.d.cfg.engine.compression_ratio)
+        rows = []
+        for k, t in tg.items():
+            if not 1 <= int(k) <= self.model.n:
+                continue
+            m, dur = P.per_cylinder[int(k) - 1] if P.per_cylinder else (P.form_factor, P.duration_deg)
+            model = self._cycle_imep_pa(self.model.pressure(m, dur, P.cf_heat, cr, P.combustion_efficiency), cr)
+            rows.append((float(t["imep_pa"]) - model) / float(t["sigma_pa"]))
+        return rows
 
     def _motored_ripple(self, P: Params) -> tuple[np.ndarray, float]:
         """Revolution-averaged relative motored ripple of hypothesis P (720 points) and the
@@ -387,10 +425,16 @@ class Diagnoser:
         m, d = base_x
         bm, bd = self.base_spec().lo, self.base_spec().hi
         cr0 = cfg.engine.compression_ratio
+        eta0 = float(cfg.model.combustion_efficiency)
         out = [
             Spec("heat_transfer", "heat_transfer", ["form_factor", "duration_deg", "cf_heat"], [m, d, 1.0],
                  [bm[0], bm[1], 0.3], [bd[0], bd[1], 3.0], lambda x: Params(x[0], x[1], cf_heat=x[2]),
                  "heat-transfer factor CF_alpha_w freed (shared)"),
+            Spec("combustion_efficiency", "combustion_efficiency", ["form_factor", "duration_deg", "combustion_efficiency"],
+                 [m, d, min(eta0, 0.999)], [bm[0], bm[1], COMBUSTION_EFFICIENCY_MIN], [bd[0], bd[1], 1.0],
+                 lambda x: Params(x[0], x[1], combustion_efficiency=x[2]),
+                 "combustion efficiency freed (shared): the share of the charge that burns, the released heat "
+                 "against the fuel's heating value"),
             Spec("friction", "friction", ["form_factor", "duration_deg", "friction_level", "friction_ring"],
                  [m, d, 1.0, 1.0], [bm[0], bm[1], 0.3, 0.2], [bd[0], bd[1], 3.0, 5.0],
                  lambda x: Params(x[0], x[1], friction={"level": x[2], "ring": x[3]}),
@@ -520,7 +564,8 @@ class Diagnoser:
         findings += self._cycle_findings(base, fit_all, rms_before, params_before)
         findings = self._physical_vetoes(findings)
         findings = self._precedence(findings)
-        pressure = self._pressure_evidence(findings, params_before) if d.pressure_imep_pa else None
+        pressure = self._pressure_evidence(findings, params_before, base.build(fit_all.x)) \
+            if d.pressure_imep_pa else None
         findings.sort(key=lambda f: f.score, reverse=True)
         for f in findings:
             if self.wheel_mode == "joint":
@@ -740,11 +785,13 @@ class Diagnoser:
             m, dur = p.get(f"form_factor_{k}", p.get("form_factor")), p.get(f"duration_deg_{k}", p.get("duration_deg"))
             if m is None or dur is None:
                 return None
-            pr = self.model.pressure(float(m), float(dur), float(p.get("cf_heat", 1.0)), cr)
+            eta = p.get("combustion_efficiency")
+            pr = self.model.pressure(float(m), float(dur), float(p.get("cf_heat", 1.0)), cr,
+                                     None if eta is None else float(eta))
             out.append(float(np.sum(0.5 * (pr + np.roll(pr, -1)) * dv)) / geom.displacement_m3)
         return np.asarray(out)
 
-    def _pressure_evidence(self, findings: list[Finding], params_before: dict) -> dict:
+    def _pressure_evidence(self, findings: list[Finding], params_before: dict, base_params: Params) -> dict:
         """The pressure channel's signature, where recorded: per-cylinder net IMEP of the
         cycles that burned (model-free), misfiring cycles, the spread between cylinders; and
         for every finding the model's IMEP before and after its extension against it (an
@@ -755,6 +802,7 @@ class Diagnoser:
         before = self._model_imep_pa(params_before)
         cyl_txt = "/".join(f"{v:.2f}" for v in meas)
         summ["imep_model_base_bar"] = None if before is None else float(before.mean() / 1e5)
+        summ.update(self._pressure_to_speed_split(base_params))
         for f in findings:
             after = self._model_imep_pa(f.parameters_after)
             txt = (f"; pressure channel: net IMEP {cyl_txt} bar (cylinders, burning cycles; spread "
@@ -767,6 +815,32 @@ class Diagnoser:
                 f.parameters_after["pressure_imep_error_after_bar"] = err_a
             f.evidence += txt
         return summ
+
+    def _pressure_to_speed_split(self, base_params: Params) -> dict:
+        """Split the blame with the pressure channel: the mean gas torque from the measured
+        net IMEP (cylinders without a channel at the measured ones' mean) minus the measured
+        load torque is the engine's friction, free of the combustion model; against the
+        model's friction at the base fit it tells the mechanical side's error apart."""
+        tg = self.d.pressure_imep_targets
+        if not tg or self.d.load_torque_nm is None:
+            return {}
+        geom = Geometry.from_config(self.d.cfg)
+        n = self.d.cfg.engine.cylinders
+        imep = np.array([float(t["imep_pa"]) for t in tg.values()])
+        sig = np.array([float(t["sigma_pa"]) for t in tg.values()])
+        per_cyl = {int(k): float(t["imep_pa"]) for k, t in tg.items()}
+        total = sum(per_cyl.get(k, float(imep.mean())) for k in range(1, n + 1))
+        # one cylinder's net work per cycle over 4 pi rad of crank angle
+        t_gas = total * geom.displacement_m3 / (4.0 * math.pi)
+        t_gas_sigma = n * float(np.sqrt(np.mean(sig**2))) * geom.displacement_m3 / (4.0 * math.pi)
+        fr_meas = t_gas - float(self.d.load_torque_nm)
+        fr_model = float(np.mean(self.model.crank(base_params).friction_torque_nm))
+        return {"gas_torque_from_pressure_nm": t_gas, "gas_torque_from_pressure_sigma_nm": t_gas_sigma,
+                "cylinders_measured": sorted(per_cyl), "load_torque_measured_nm": float(self.d.load_torque_nm),
+                "friction_torque_from_pressure_nm": fr_meas, "friction_torque_model_nm": fr_model,
+                "friction_model_error_rel": (fr_model - fr_meas) / fr_meas if fr_meas > 0 else None,
+                "text": "friction = gas torque of the measured pressure - measured load torque, against the model's "
+                        "friction at the base fit (the mechanical side's error, free of the combustion model)"}
 
     @contextmanager
     def _fired_trace(self, trace: np.ndarray):
@@ -946,8 +1020,14 @@ def diagnosis_input(cfg: EngineConfig, fired_segment, cranking_segment=None, mot
         # the cycles of the blocks' time span (the speed data's), not the transition into it
         t0, t1 = int(blocks[0].t_start_ns), int(blocks[-1].t_end_ns)
         cyc = [c for c in fired_segment.pressure if t0 < int(c.log_time_ns) <= t1 + (t1 - t0) // max(len(t), 1)]
+        if not cyc:
+            # the recording's log time is not the edge clock (a bench clock that started
+            # elsewhere, a timer offset): the segment's own cycles, which the segmentation
+            # already put after its operating-point change
+            cyc = list(fired_segment.pressure)
         imep = pressure_imep(cfg, cyc)
         data.pressure_imep_pa = imep or None
+        data.pressure_imep_targets = pressure_imep_targets(cfg, cyc) or None
     if motored_segment is not None and len(motored_segment.blocks) >= 2:
         ma, mb, mall, mlam = _halves(motored_segment.blocks)
         data.motored_a, data.motored_b, data.motored_all, data.motored_lambda = ma, mb, mall, mlam

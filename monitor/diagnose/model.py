@@ -105,6 +105,7 @@ class Params:
     runout: tuple[float, float] | None = None  # relative a cos(phi) + b sin(phi), phi crank angle
     tooth: np.ndarray | None = None  # coefficients of the tooth basis
     misfire: list[float] | None = None  # per-cylinder fraction of misfiring cycles
+    combustion_efficiency: float | None = None  # None: the engine file's model.combustion_efficiency
 
 
 class DiagModel:
@@ -139,13 +140,13 @@ class DiagModel:
         self._sample_rad = np.radians(ang)
         self._sample_tooth_basis = tooth_basis(ang, n_cylinders=self.n)
 
-    def pressure(self, m: float, d: float, cf: float, cr: float) -> np.ndarray:
-        key = (round(m, 12), round(d, 12), round(cf, 12), round(cr, 12))
+    def pressure(self, m: float, d: float, cf: float, cr: float, eta: float | None = None) -> np.ndarray:
+        key = (round(m, 12), round(d, 12), round(cf, 12), round(cr, 12), None if eta is None else round(eta, 12))
         p = self._pcache.get(key)
         if p is None:
             self.evaluations += 1
             p = self.cyl.run(replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf,
-                                     compression_ratio=cr)).pressure_pa
+                                     compression_ratio=cr, combustion_efficiency=eta)).pressure_pa
             if len(self._pcache) > 256:
                 self._pcache.clear()
             self._pcache[key] = p
@@ -167,7 +168,7 @@ class DiagModel:
             if self.motored:
                 pcs.append(self.motored_pressure(cr, x.cf_heat))
                 continue
-            p = self.pressure(m, d, x.cf_heat, cr)
+            p = self.pressure(m, d, x.cf_heat, cr, x.combustion_efficiency)
             if x.misfire and x.misfire[k] > 0:
                 # the mean of firing and non-firing cycles: the crank response is nearly linear in
                 # the gas torque at these fluctuation levels, so the averaged speed follows

@@ -269,6 +269,61 @@ def pressure_imep(cfg: EngineConfig, cycles) -> dict[int, np.ndarray]:
     return {k: np.asarray(v) for k, v in sorted(out.items())}
 
 
+#: uncertainty of the crank-angle assignment of an indicating channel without a TDC probe or a
+#: thermodynamic TDC calibration (the loss-angle methods reach about 0.1 deg; an encoder
+#: mounted by hand is good to about half a degree), and of a calibrated piezo chain's gain
+PRESSURE_TDC_SIGMA_DEG = 0.5
+PRESSURE_GAIN_SIGMA_REL = 0.01
+
+
+def pressure_imep_targets(cfg: EngineConfig, cycles, tdc_sigma_deg: float = PRESSURE_TDC_SIGMA_DEG,
+                          gain_sigma_rel: float = PRESSURE_GAIN_SIGMA_REL) -> dict[int, dict]:
+    """Per cylinder (1-based), the measured net IMEP the model must reproduce and its
+    uncertainty: the mean over the cycles that burned (net IMEP at least
+    ``PRESSURE_MISFIRE_SHARE`` of the median) and ``sigma_pa``, the root sum of squares of
+    the mean's statistical error, the gain error and the TDC error (the IMEP's change per
+    degree of angle shift, measured on these cycles, times ``tdc_sigma_deg``). A sensor
+    offset drops out of the integral. ``cycles``: ``PressureCycle`` records.
+
+    References
+    ----------
+    Brunt, M. F. J., Pond, C. R. (1997). Evaluation of techniques for absolute cylinder
+    pressure correction. SAE 970036 (the TDC error as the dominant IMEP error).
+    """
+    from ..engine.geometry import Geometry, volume_array
+
+    geom = Geometry.from_config(cfg)
+    h = 0.25
+    per: dict[int, list[tuple[float, float]]] = {}
+    for c in cycles:
+        p = np.asarray(c.pressure_pa, dtype=float)
+        n = int(round(720.0 / float(c.step_deg)))
+        if p.size < n or not np.all(np.isfinite(p[:n])):
+            continue
+        p = p[:n]
+        a = float(c.angle_start_deg) + float(c.step_deg) * np.arange(n)
+
+        def work(shift: float) -> float:
+            v = volume_array(np.radians(a + shift), geom)
+            return float(np.sum(0.5 * (p + np.roll(p, -1)) * (np.roll(v, -1) - v))) / geom.displacement_m3
+        per.setdefault(int(c.cylinder), []).append((work(0.0), (work(h) - work(-h)) / (2 * h)))
+    out = {}
+    for k, rows in sorted(per.items()):
+        w = np.array([r[0] for r in rows])
+        d = np.array([r[1] for r in rows])
+        med = float(np.median(w))
+        ok = w >= PRESSURE_MISFIRE_SHARE * med if med > 0 else np.ones(w.size, bool)
+        if not np.any(ok):
+            continue
+        mean = float(np.mean(w[ok]))
+        sens = float(np.mean(d[ok]))
+        stat = float(np.std(w[ok]) / np.sqrt(ok.sum())) if ok.sum() > 1 else abs(mean) * 0.05
+        sigma = float(np.sqrt(stat**2 + (gain_sigma_rel * mean) ** 2 + (tdc_sigma_deg * sens) ** 2))
+        out[k] = {"imep_pa": mean, "sigma_pa": sigma, "cycles": int(ok.sum()),
+                  "imep_per_deg_tdc_pa": sens, "tdc_sigma_deg": tdc_sigma_deg, "gain_sigma_rel": gain_sigma_rel}
+    return out
+
+
 def pressure_channel_summary(imep_pa: dict[int, np.ndarray]) -> dict:
     """Per cylinder: mean net IMEP of the cycles that burned, their COV, the misfiring cycles
     (net IMEP below ``PRESSURE_MISFIRE_SHARE`` of the cylinder's median), and the spread of
