@@ -371,6 +371,9 @@ def compare(truth: dict, ident: dict | None, diag: dict | None, timings: dict | 
         fs = diag.get("findings") or []
         row["verdict"] = verdict
         row["verdict_correct"] = None if exp is None else verdict == exp
+        alts = [a.get("cause") for a in diag.get("verdict_alternatives") or []]
+        row["verdict_alternatives"] = alts
+        row["expected_among_alternatives"] = None if exp is None or not alts else exp in alts
         if exp == "none" and verdict not in (None, "none"):
             # the rule for a case without a hidden effect: a named model difference is
             # right when its extension brings the parameters measurably closer to the truth
@@ -475,6 +478,8 @@ def render_markdown(report: dict) -> str:
         v = r.get("verdict")
         ok = r.get("verdict_correct")
         vc = "n/a" if v is None else f"{v} ({'?' if ok is None else 'correct' if ok else 'wrong'})"
+        if r.get("verdict_alternatives"):
+            vc += f"; as well explained by {', '.join(r['verdict_alternatives'])}"
         md = r.get("model_difference")
         if md:
             vc += f"; a model difference: {md.get('why')}"

@@ -158,7 +158,12 @@ def test_hidden_effect_default_set(tmp_path, cause):
     if cause != "none":
         best = res["findings"][0]
         assert best["residual_rms_after_rad_s"] < best["residual_rms_before_rad_s"]
-    assert set(res) >= {"findings", "verdict"}
+    assert set(res) >= {"findings", "verdict", "verdict_alternatives"}
+    from monitor.diagnose.engine import ALTERNATIVE_CHI2
+
+    acc = {f["cause"] for f in res["findings"] if f["accepted"]}
+    for a in res["verdict_alternatives"]:  # accepted, and within the chi2 margin of the verdict
+        assert a["cause"] in acc and a["cause"] != res["verdict"] and 0 <= a["held_out_chi2_behind"] < ALTERNATIVE_CHI2
     for f in res["findings"]:
         assert set(f) >= {"cause", "score", "evidence", "extension", "residual_rms_before_rad_s",
                           "residual_rms_after_rad_s", "parameters_before", "parameters_after"}

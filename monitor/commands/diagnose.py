@@ -40,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     for f in out["data_quality"]["findings"]:
         print(f"monitor diagnose: data: {f}", file=sys.stderr)
     if args.json:
-        keep = {"findings": out["findings"], "verdict": out["verdict"]}
+        keep = {"findings": out["findings"], "verdict": out["verdict"],
+                "verdict_alternatives": out.get("verdict_alternatives", [])}
         keep.update({k: out[k] for k in ("noise_rad_s", "residual_rms_base_rad_s", "base_parameters", "wheel",
                                          "wall_time_s", "plots", "pressure_channel", "data_quality")
                      if out.get(k) is not None})
@@ -49,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"recording  {out['recording']}")
     print(f"verdict    {out['verdict']}")
+    if out.get("verdict_alternatives"):
+        print(f"           {out['verdict_alternatives_text']}")
     dq = out["data_quality"]["findings"]
     print(f"data       {'; '.join(dq) if dq else 'clean (no lost, skipped or repaired data)'}")
     print(f"noise      {out['noise_rad_s']:.2e} rad/s per point (half trace); base residual "
@@ -58,6 +61,9 @@ def run(args: argparse.Namespace) -> int:
         cyl = ", ".join(f"{k}: {c['imep_bar']:.2f} bar ({c['misfiring_cycles']} misfiring)"
                         for k, c in pc["cylinders"].items())
         print(f"pressure   net IMEP of the burning cycles {cyl}; spread {pc['imep_spread_rel'] * 100:.1f} %")
+        if pc.get("friction_torque_from_pressure_nm") is not None:
+            print(f"split      friction from the measured pressure and load {pc['friction_torque_from_pressure_nm']:.2f} "
+                  f"+- {pc['gas_torque_from_pressure_sigma_nm']:.2f} N m, the model's {pc['friction_torque_model_nm']:.2f} N m")
     print("\nrank  cause                   score      rms before  rms after   accepted  extension")
     for i, f in enumerate(out["findings"], 1):
         print(f"{i:>4}  {f['cause']:<22} {f['score']:>9.3f}  {f['residual_rms_before_rad_s']:.3e}  "

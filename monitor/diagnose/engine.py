@@ -67,6 +67,10 @@ COMBUSTION_EFFICIENCY_MIN = 0.8
 # candidates); the weakest correctly named causes score 1.28 (heat transfer) and 0.79 (load
 # ripple at 4000 rpm).
 ACCEPT_SCORE = 0.5
+# accepted candidates whose held-out chi2 is within this of the verdict's explain the data as
+# well (about one parameter's worth: the Akaike criterion's 2 per parameter, twice): named
+# with the verdict as ``verdict_alternatives``, the data cannot tell them apart
+ALTERNATIVE_CHI2 = 4.0
 CRANK_ZETA_MAX = 0.2  # most damping of a crankshaft torsional mode the crank-torsion candidate may take
 CRANK_FN_MAX_NYQUIST = 0.75  # a crank mode is named only below this fraction of the tooth-rate Nyquist frequency
 # A normal wheel is not a finding: production 60-2 trigger wheels have 0.02-0.05 deg rms
@@ -574,7 +578,16 @@ class Diagnoser:
                 f.accepted = f.score > ACCEPT_SCORE
         accepted = [f for f in findings if f.accepted]
         verdict = accepted[0].cause if accepted else "none"
+        alternatives = [{"cause": f.cause, "score": f.score,
+                         "held_out_chi2_behind": (accepted[0].score - f.score) * 2 * self.df}
+                        for f in accepted[1:] if (accepted[0].score - f.score) * 2 * self.df < ALTERNATIVE_CHI2]
         return {"findings": [f.to_json() for f in findings], "verdict": verdict,
+                "verdict_alternatives": alternatives,
+                "verdict_alternatives_text": (
+                    f"{', '.join(a['cause'] for a in alternatives)} explain the data as well (held-out chi2 within "
+                    f"{ALTERNATIVE_CHI2:g} of the verdict's): this recording cannot tell them apart"
+                    if alternatives else "no other candidate comes within "
+                    f"{ALTERNATIVE_CHI2:g} held-out chi2 of the verdict"),
                 "noise_rad_s": self.sigma, "residual_rms_base_rad_s": rms_before,
                 "base_chi2_held_out": base_chi2_ho, "effective_points": self.df,
                 "base_parameters": params_before, "order_spectrum": spectrum,

@@ -25,10 +25,18 @@ OPERATING_POINTS = ((3000.0, 1.0), (2500.0, 0.8), (3500.0, 1.0))
 #: a check against what the thresholds were set on: other imperfections (twice the jitter,
 #: 5 % COV of m plus 3 % of duration and 0.5 deg of start, a worse but still good wheel)
 #: at operating points the default set never uses (``--variant other``)
+#: recordings like those from elsewhere (issue 15; what ``monitor bench`` writes by default):
+#: no motored phase, 6 cranking cycles (about 3 s at 250 rpm), a production wheel (0.03 deg
+#: rms pitch, 0.04 deg run-out), 8 s fired; ``production_pressure``: with the cylinder
+#: pressure channel (every cylinder, every cycle)
+PRODUCTION = {"jitter_ns": 10.0, "tooth_error_deg": 0.03, "runout": 7e-4, "cov_form_factor": 0.03}
+PRODUCTION_SESSION = {"motored": False, "cranking_cycles": 6, "fired_seconds": 8.0}
 VARIANTS = {
     "default": (USUAL, OPERATING_POINTS),
     "other": ({"jitter_ns": 20.0, "tooth_error_deg": 0.012, "runout": 1.5e-4, "cov_form_factor": 0.05,
                "cov_duration": 0.03, "soc_jitter_deg": 0.5}, ((2000.0, 0.6), (4000.0, 1.0))),
+    "production": (PRODUCTION, OPERATING_POINTS, PRODUCTION_SESSION),
+    "production_pressure": (PRODUCTION, OPERATING_POINTS, dict(PRODUCTION_SESSION, pressure=True)),
 }
 
 
@@ -64,10 +72,11 @@ def draw_effect(cause: str, rng: random.Random) -> dict:
 
 
 def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: float, motored: bool = True,
-                   usual: dict | None = None, pressure: bool = False, hidden: dict | None = None) -> dict:
+                   usual: dict | None = None, pressure: bool = False, hidden: dict | None = None,
+                   cranking_cycles: int = 24, fired_seconds: float = 4.0) -> dict:
     """Write a bench recording with ``cause`` hidden; ``pressure``: with the in-cylinder
-    pressure channel (the evaluation runs without it); ``hidden``: this effect instead of
-    the seeded draw."""
+    pressure channel (the default evaluation runs without it); ``hidden``: this effect
+    instead of the seeded draw."""
     from monitor.bench.effects import Effects
     from monitor.bench.output import write_recording
     from monitor.bench.runner import run_session
@@ -78,15 +87,16 @@ def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: fl
     effects = dict(USUAL if usual is None else usual)
     hidden = draw_effect(cause, rng) if hidden is None else dict(hidden)
     effects.update(hidden)
-    phases = [Phase("cranking", 250.0, 24)]
+    phases = [Phase("cranking", 250.0, int(cranking_cycles))]
     if motored:
         phases.append(Phase("motored", 1500.0, 75))
-    phases.append(Phase("fired", speed_rpm, int(round(4.0 * speed_rpm / 120.0)), intake_pressure_pa=load * 1e5))
+    phases.append(Phase("fired", speed_rpm, int(round(fired_seconds * speed_rpm / 120.0)), intake_pressure_pa=load * 1e5))
     cfg = load_engine()
     events = run_session(cfg, SessionSpec(phases=tuple(phases), pressure=pressure), Effects.from_any(effects),
                          seed=seed)
     write_recording(path, events)
-    return {"cause": cause, "hidden": hidden, "speed_rpm": speed_rpm, "load": load, "seed": seed, "motored": motored}
+    return {"cause": cause, "hidden": hidden, "speed_rpm": speed_rpm, "load": load, "seed": seed, "motored": motored,
+            "pressure": pressure, "cranking_cycles": int(cranking_cycles), "fired_seconds": float(fired_seconds)}
 
 
 def fired_truth(path: Path) -> list[dict]:
@@ -181,7 +191,8 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES, variant: str = 
 
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; known: {sorted(VARIANTS)}")
-    usual, points = VARIANTS[variant]
+    usual, points, *rest = VARIANTS[variant]
+    session = rest[0] if rest else {}
     out.mkdir(parents=True, exist_ok=True)
     rng = random.Random(seed)
     rows = []
@@ -191,7 +202,7 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES, variant: str = 
         s = rng.randrange(1 << 30)
         path = out / f"hidden_{i:03d}.mcap"
         t0 = time.perf_counter()
-        truth = make_recording(path, cause, s, sp, ld, usual=usual)
+        truth = make_recording(path, cause, s, sp, ld, usual=usual, **session)
         gain = None
         try:
             res = public_json(diagnose_recording(path))
@@ -209,7 +220,7 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES, variant: str = 
         print(json.dumps(row), flush=True)
         path.unlink(missing_ok=True)
     result, lines = summarize(rows, causes)
-    result["variant"] = {"name": variant, "usual": usual, "operating_points": points}
+    result["variant"] = {"name": variant, "usual": usual, "operating_points": points, "session": session}
     (out / "confusion.json").write_text(json.dumps(result, indent=1))
     (out / "confusion.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
