@@ -308,14 +308,24 @@ def _label_after_loss(cfg: EngineConfig, seg: Segment) -> None:
                                 extra={"inferred": True})
 
 
-def operating_point_findings(segs: list[Segment]) -> list[str]:
-    """One line per segment after lost data: the operating point inferred for it, and why."""
+def operating_point_findings(segs: list[Segment], cfg: EngineConfig | None = None) -> list[str]:
+    """One line per segment after lost data: the operating point inferred for it, and why;
+    with ``cfg``, also one per labelled segment whose data contradict its operating-point
+    message (``operating_point_mismatch``: flagged, the label is kept)."""
     out = []
     for f in inferred_operating_points(segs):
         what = (f"taken as {f['mode']}" if f["mode"] != "unknown"
                 else "not used (neither cranking, motored nor fired could be told)")
         out.append(f"operating_point_inferred: segment {f['segment']} follows lost data ({f['after']}); "
                    f"its operating point is inferred from the data, {what}: {f['reason']}")
+    if cfg is not None:
+        for i, s in enumerate(segs):
+            if s.after_loss is not None or not s.blocks:
+                continue
+            inf = infer_mode(s.blocks, cfg.engine.cylinders)
+            if inf.mode is not None and inf.mode != s.mode:
+                out.append(f"operating_point_mismatch: segment {i} is labelled {s.mode} by its operating-point "
+                           f"message, but its data look {inf.mode} ({inf.reason}); the label is kept")
     return out
 
 
@@ -732,7 +742,7 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
                  "speed_rpm": s.op.speed_rpm, "pressure_cycles": len(s.pressure)}
                 | ({"operating_point_inferred": s.inferred.to_json()} if s.inferred is not None else {})
                 for s in segs]
-    problems = problems + operating_point_findings(segs)
+    problems = problems + operating_point_findings(segs, cfg)
     return AnalysisResult(path=str(path), engine=cfg.engine.name, segments=seg_info, compression_ratio=cr,
                           cranking=cranking, fired=fired, wheel=wheel, problems=problems,
                           wall_time_s=time.perf_counter() - t0)

@@ -120,3 +120,20 @@ def test_infer_mode_speed_level_and_no_data():
     # two cycles: no scatter; only a clear asymmetry decides
     assert infer_mode(_blocks(180.0, n=2), 4).mode is None
     assert infer_mode(_blocks(120.0, n=2), 4).mode == "fired"
+
+
+def test_a_label_the_data_contradict_is_flagged_and_kept(tmp_path):
+    # a valid recording whose fired operating-point message is simply absent: the fired
+    # cycles are in the motored segment (as recorded); the result now says the data look fired
+    from monitor.bench.output import write_recording
+    from monitor.signal.types import OperatingPoint
+
+    rec = read_recording(RECORDING)
+    p = tmp_path / "nofired.mcap"
+    write_recording(p, [e for e in rec.events if not (isinstance(e, OperatingPoint) and e.mode == "fired")])
+    res = analyze_recording(p)
+    assert [s["mode"] for s in res.segments] == ["cranking", "motored"]  # the label is kept
+    mm = [q for q in res.problems if q.startswith("operating_point_mismatch:")]
+    assert len(mm) == 1 and "labelled motored" in mm[0] and "look fired" in mm[0], res.problems
+    # the intact recordings carry no such finding
+    assert not [q for q in analyze_recording(RECORDING).problems if "operating_point_" in q]
