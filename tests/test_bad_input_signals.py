@@ -136,3 +136,16 @@ def test_live_interrupted_exits_like_every_command(tmp_path, sig, code):
     assert rd.complete, "the recording is closed (summary and footer)"
     run = json.loads((log / "summary.json").read_text())["run"]
     assert run["interrupted"] is True and run["interrupted_by"] == signal.Signals(sig).name
+
+
+def test_live_without_a_result_exits_1(tmp_path, capsys):
+    """A live session that ran out (--idle-timeout) without a single frame is valid input
+    without a result: 1, as ``replay`` of such a recording (it exited 0)."""
+    from monitor.cli import main
+
+    rc = main(["live", "--interface", "virtual", "--channel", f"h1-noframes-{os.getpid()}", "--idle-timeout", "0.3",
+               "--no-progress", "--headless", "--log", str(tmp_path / "log")])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    assert "monitor live: no result: no block was identified (0 blocks from the signal chain, 0 edges received)" in err
+    assert (tmp_path / "log" / "summary.json").exists()

@@ -8,7 +8,8 @@ point: give the known set point with ``--mode``/``--ignition-deg-btdc``/... (rec
 the rest fired. The session ends with Ctrl-C, after ``--duration`` seconds or after
 ``--idle-timeout`` seconds without frames; the recording is always closed cleanly
 (summary and footer written), queued blocks are reported as skipped on Ctrl-C. Exit status:
-0 the session ended by ``--duration`` / ``--idle-timeout``, 2 bad input (the bus cannot be
+0 the session ended by ``--duration`` / ``--idle-timeout`` with a result, 1 without one (no
+block identified: no frames, a dead sensor, too short), 2 bad input (the bus cannot be
 opened, a bad flag), 130 / 143 / 129 ended by SIGINT (Ctrl-C) / SIGTERM / SIGHUP (the
 recording and log are finished first), as every command.
 ``--diagnose-every N`` (shared with ``monitor replay``; default 6, 0 = off) runs the
@@ -157,4 +158,10 @@ def run(args: argparse.Namespace) -> int:
     write_summary_json(args.summary_json, summary)
     # the exit-code convention of every command (docs/bad-input.md): interrupted is 130 (Ctrl-C,
     # SIGINT), 143 (SIGTERM), 129 (SIGHUP), even though the session was closed cleanly
-    return interrupt_exit_code(interrupted) if interrupted else 0
+    if interrupted:
+        return interrupt_exit_code(interrupted)
+    if not summary["results"]["ok"]:  # the session ran out (--duration / --idle-timeout) without a result: 1
+        print(f"monitor live: no result: no block was identified ({summary['blocks']} blocks from the signal chain, "
+              f"{summary.get('edges', 0)} edges received)", file=sys.stderr)
+        return 1
+    return 0
