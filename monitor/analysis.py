@@ -253,7 +253,10 @@ def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = No
         if isinstance(ev, (OperatingPoint, DataLoss)):
             for b in chain.flush(min_block_cycles):
                 cur.add(b)
-            if have_op or cur.blocks or cur.after_loss is not None:
+            # a segment after lost data that completed no block says nothing (another loss came
+            # first): left out, so a run of damaged chunks does not list empty phases
+            if have_op and not (cur.after_loss is not None and not cur.blocks and not cur.transient_blocks
+                                and not cur.pressure) or cur.blocks:
                 segs.append(close(cur))
             if isinstance(ev, DataLoss):
                 # what follows may be another operating point whose message was lost: a
@@ -281,7 +284,9 @@ def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = No
             cur.pressure.append(ev)
     for b in chain.finish() + chain.flush(min_block_cycles):
         cur.add(b)
-    segs.append(close(cur))
+    if not segs or not (cur.after_loss is not None and not cur.blocks and not cur.transient_blocks
+                        and not cur.pressure):
+        segs.append(close(cur))
     return segs, chain
 
 
