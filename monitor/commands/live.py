@@ -19,6 +19,7 @@ a running diagnosis gets two seconds, then its result is dropped (counted).
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 import time
 
@@ -126,7 +127,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         source = CanEdgeSource(args.interface, args.channel, args.bitrate, keep_cam=bool(cfg.wheel.cam_sensor),
                                frame_hook=rec.hook if rec else None)
-        source.start()  # raises (clear message) when the bus cannot be opened
+        try:
+            source.start()  # raises (clear message) when the bus cannot be opened
+        except OSError as exc:  # e.g. [Errno 97] from a kernel without SocketCAN: name the bus
+            why = exc.strerror or str(exc)
+            if exc.errno == errno.EAFNOSUPPORT:
+                why += " (this kernel or container has no SocketCAN)"
+            raise OSError(f"--interface {args.interface} --channel {args.channel}: cannot open the CAN bus: "
+                          f"{why}") from None
         node.open()
         if op is not None:
             node.process(op)
