@@ -60,6 +60,10 @@ foreign-eval: $(STAMP)
 genset: $(STAMP)
 	$(PY) -m benchmarks.genset_study
 
+# the genset load points through import-daq / identify / diagnose (../shared/data/tue-genset; skipped when absent)
+genset-product: $(STAMP)
+	$(PY) -m benchmarks.genset_product --out benchmarks/results/genset_product
+
 paper-lesson: $(STAMP)
 	$(PY) -m benchmarks.paper_lesson
 
