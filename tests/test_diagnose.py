@@ -300,3 +300,15 @@ def test_cylinder_spread_of_a_finding():
     assert _cylinder_spread(p, 4) == pytest.approx(4.0 / 84.0)
     assert _cylinder_spread({"form_factor": 3.0}, 4) == 0.0  # shared parameters: no spread
     assert 4.0 / 84.0 > IMBALANCE_MIN_SPREAD_REL
+
+
+def test_combustion_efficiency_is_a_candidate(tmp_path):
+    """Issue 16's catalogue: a charge that burns only in part (92 %) is named as such, with the
+    efficiency identified, when the motored phase pins friction and heat transfer."""
+    path = tmp_path / "eta.mcap"
+    make_recording(path, "combustion_efficiency", 5, 3000.0, 1.0, hidden={"combustion_efficiency": 0.92})
+    res = diagnose_recording(path)
+    assert res["verdict"] == "combustion_efficiency", [(f["cause"], round(f["score"], 2)) for f in res["findings"][:4]]
+    best = res["findings"][0]
+    assert best["parameters_after"]["combustion_efficiency"] == pytest.approx(0.92, abs=0.01)
+    assert best["residual_rms_after_rad_s"] < best["residual_rms_before_rad_s"]

@@ -191,6 +191,8 @@ class CylinderCycles:
         cf = inp.cf_heat * float(e.get("cf_heat", 1.0)) * self.spread["cf_heat"][i]
         if cf != inp.cf_heat:
             inp = replace(inp, cf_heat=float(cf))
+        if sp.fired and e.get("combustion_efficiency") is not None:
+            inp = replace(inp, combustion_efficiency=float(e.get("combustion_efficiency")))
         if e.any_compression_ratio_error:
             inp = replace(inp, compression_ratio=float(self.cfg.engine.compression_ratio
                                                        * e.compression_ratio_factor(cylinder)))

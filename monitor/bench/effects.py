@@ -33,6 +33,8 @@ Combustion
                                    cycle (cycles n with n % N == N - 1), N >= 2.
 ``misfire_cylinder``     [-]       1-based cylinder number for the two misfire effects.
 ``cf_heat``              [-]       heat-transfer factor relative to nominal (multiplies CF_alpha_w).
+``combustion_efficiency``  [-]     share of the trapped charge that burns, absolute in [0.5, 1]
+                                   (replaces the engine file's ``model.combustion_efficiency``).
 ``compression_ratio_error``      [-] relative compression-ratio error of the engine (all cylinders):
                                    epsilon = epsilon_nominal * (1 + value).
 ``compression_ratio_error_<k>``  [-] the same for cylinder k only (added to the engine-wide value).
@@ -77,7 +79,7 @@ class EffectSpec:
     name: str
     unit: str
     meaning: str
-    kind: str  # "nonneg", "prob", "float", "pos", "int_ge2", "cylinder", "rel"
+    kind: str  # "nonneg", "prob", "float", "pos", "int_ge2", "cylinder", "rel", "eta"
     limit: float = math.inf  # upper bound of |value|
 
 
@@ -98,6 +100,7 @@ _SPECS: tuple[EffectSpec, ...] = (
     EffectSpec("misfire_every", "cycles", "misfire_cylinder misfires every N-th cycle", "int_ge2", 1e9),
     EffectSpec("misfire_cylinder", "-", "cylinder (1-based) of the misfire effects", "cylinder", 64),
     EffectSpec("cf_heat", "-", "heat-transfer factor relative to nominal", "pos", 5.0),
+    EffectSpec("combustion_efficiency", "-", "share of the trapped charge that burns", "eta", 1.0),
     EffectSpec("compression_ratio_error", "-", "relative compression-ratio error (all cylinders)", "rel", 0.3),
     EffectSpec("friction", "-", "scale of the whole friction torque", "nonneg", 10.0),
     *(EffectSpec(f"friction_{g}", "-", f"scale of the {g} friction group", "nonneg", 10.0) for g in FRICTION_GROUPS),
@@ -150,6 +153,8 @@ def _check_value(spec: EffectSpec, value) -> float:
         raise BenchEffectError(f"effect {spec.name!r} [{spec.unit}] must be in [0, {spec.limit:g}], got {v:g}")
     if k == "pos" and not 0.0 < v <= spec.limit:
         raise BenchEffectError(f"effect {spec.name!r} [{spec.unit}] must be > 0 and <= {spec.limit:g}, got {v:g}")
+    if k == "eta" and not 0.5 <= v <= spec.limit:
+        raise BenchEffectError(f"effect {spec.name!r} is a share of the charge in [0.5, {spec.limit:g}], got {v:g}")
     if k == "prob" and not 0.0 <= v <= spec.limit:
         raise BenchEffectError(f"effect {spec.name!r} is a probability in [0, {spec.limit:g}], got {v:g}")
     if k in ("float", "rel") and not abs(v) <= spec.limit:
