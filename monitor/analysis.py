@@ -222,6 +222,15 @@ def inputs_from_op(op: OperatingPoint, speed_rpm: float | None = None) -> CycleI
 #: (``ChainStats.discarded_cycles``). Measured on the bench: sync and cam phase cost about two
 #: cycles from standstill, so 4 cranking cycles (2 s at 250 rpm) give 2 complete ones.
 MIN_BLOCK_CYCLES = 2
+#: a cranking phase is identified on one complete cycle (the compression ratio from the
+#: compression peaks, no smoothing choice to make): 1.5 s of cranking at 250 rpm leaves one
+#: after sync and cam phase (foreign_08: CR 9.636 from it, 9.623-9.629 from 4 cycles on the
+#: other recordings of the same engine)
+MIN_CRANKING_BLOCK_CYCLES = 1
+
+
+def _min_cycles(op: OperatingPoint, min_block_cycles: int) -> int:
+    return min(min_block_cycles, MIN_CRANKING_BLOCK_CYCLES) if op.mode == "cranking" else min_block_cycles
 
 
 def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = None,
@@ -251,7 +260,7 @@ def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = No
 
     for ev in events:
         if isinstance(ev, (OperatingPoint, DataLoss)):
-            for b in chain.flush(min_block_cycles):
+            for b in chain.flush(_min_cycles(cur.op, min_block_cycles)):
                 cur.add(b)
             # a segment after lost data that completed no block says nothing (another loss came
             # first): left out, so a run of damaged chunks does not list empty phases
@@ -282,7 +291,7 @@ def segment_events(cfg: EngineConfig, events, options: SignalOptions | None = No
             cur.t_end_ns = ev.log_time_ns
         elif isinstance(ev, PressureCycle):
             cur.pressure.append(ev)
-    for b in chain.finish() + chain.flush(min_block_cycles):
+    for b in chain.finish() + chain.flush(_min_cycles(cur.op, min_block_cycles)):
         cur.add(b)
     if not segs or not (cur.after_loss is not None and not cur.blocks and not cur.transient_blocks
                         and not cur.pressure):

@@ -74,6 +74,21 @@ def test_chain_flush_closes_a_short_block_and_drops_fewer_than_the_minimum(cfg, 
         chain.flush(min_cycles=0)
 
 
+def test_compression_ratio_from_three_cranking_cycles(cfg, tmp_path):
+    # issue 15 short data: 1.5 s of cranking at 250 rpm (3 cycles) leaves one complete cycle
+    # after sync and cam phase; it was dropped (a block needed 2), the declared CR kept
+    from monitor.analysis import MIN_CRANKING_BLOCK_CYCLES
+
+    spec = standard_session(fired=[(3000.0, 1.0e5)], seconds=2.0, cranking_rpm=250.0, cranking_cycles=3)
+    path = tmp_path / "crank3.mcap"
+    true_cr = cfg.engine.compression_ratio * 1.03
+    write_recording(path, run_session(cfg, spec, dict(WHEEL, compression_ratio_error=0.03), seed=12))
+    res = analyze_recording(path)
+    assert res.cranking is not None, res.segments
+    assert MIN_CRANKING_BLOCK_CYCLES <= res.cranking["cycles"] < MIN_BLOCK_CYCLES
+    assert res.compression_ratio == pytest.approx(true_cr, rel=5e-3)
+
+
 def test_nothing_identifiable_is_an_error_that_says_why(cfg, tmp_path):
     # before: `monitor identify` printed an empty result and exited 0
     spec = standard_session(fired=[], cranking_rpm=250.0, cranking_cycles=2)
