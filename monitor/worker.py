@@ -109,7 +109,13 @@ class IdentifyOptions:
     fit stops when its next step is below this fraction of its standard error (None: the LM's
     ftol/xtol only; it then took up to 60 evaluations of steps at the periodic model's noise).
     ``linear_measurement``: the measurement operator as one precomputed matrix
-    (:class:`LinearMeasurement`, the same numbers to 1e-13).
+    (:class:`LinearMeasurement`, the same numbers to 1e-13). ``reuse_active_bounds``: the
+    reuse (and refinement) step is the Gauss-Newton step within the bounds (bounded-variable
+    least squares, ``scipy.optimize.lsq_linear``): parameters may sit on a bound, as in the
+    full fit's projected steps, the reference fit's active set kept: it is refused when it
+    changes which parameters are on their bounds. Without it a step that reached a bound was refused, so every
+    block whose reference fit had a parameter on a bound got a full fit (foreign recordings:
+    all of them).
     """
 
     strategy: str = "reuse"
@@ -125,6 +131,7 @@ class IdentifyOptions:
     warm_jacobian: bool = True
     cranking_stderr_tol: float | None = 0.02
     linear_measurement: bool = True
+    reuse_active_bounds: bool = True
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
@@ -158,7 +165,8 @@ class IdentifyOptions:
         """The identification path of commit 343ed7f, before the issue-15 replay speed-ups:
         every speed-up added since is switched off here (``tests/test_node_speed.py``
         computes its reference values with these options). ``kw``: further options."""
-        return cls(**{"warm_jacobian": False, "cranking_stderr_tol": None, "linear_measurement": False, **kw})
+        return cls(**{"warm_jacobian": False, "cranking_stderr_tol": None, "linear_measurement": False,
+                      "reuse_active_bounds": False, **kw})
 
 
 @dataclass(eq=False)
@@ -541,13 +549,18 @@ class Identifier:
         meas = self._measurement(cfg_id, item.smoothing_lambda)
         jac = None
         w = self._warm_jac
+        wheel = "wheel_uncorrected" in item.flags
         if self.options.warm_jacobian and start is not None and w is not None and w[0] == item.op_id \
-                and w[1] == cfg_id and w[2] == inputs:
-            jac = w[3]  # d residual / dx does not depend on the measured trace: a close start Jacobian
+                and w[1] == cfg_id and w[2] == inputs and w[4] == wheel:
+            # d residual / dx does not depend on the measured trace: a close start Jacobian. Not
+            # across a change of the wheel correction: the optimum moves far, and the warm
+            # path (one-sweep Broyden steps) then stopped in a worse point (foreign_07, the
+            # first corrected block: residual 0.140 rad/s against 0.109 from the cold path)
+            jac = w[3]
         fit = fit_speed(cfg_id, item.omega_rad_s, inputs, start=start, options=fo, model=model, measurement=meas,
                         jacobian=jac)
         if fit.fit.jacobian is not None:
-            self._warm_jac = (item.op_id, cfg_id, inputs, np.array(fit.fit.jacobian))
+            self._warm_jac = (item.op_id, cfg_id, inputs, np.array(fit.fit.jacobian), wheel)
         self.full_fits += 1
         self.memory.count("full_fits")
         n = cfg_id.engine.cylinders
@@ -661,11 +674,48 @@ class Identifier:
                 return f"predicted residual {rms:.2e} rad/s > {limit:.2e}"
             return None
 
+        bounded = o.reuse_active_bounds
+
+        def step(r, xb):
+            """Gauss-Newton step from xb: least squares, or (``reuse_active_bounds``) the same
+            within the box (bounded-variable least squares: what the LM's projected steps
+            solve once the active set has settled)."""
+            if not bounded:
+                return np.linalg.lstsq(Jw, sw * r, rcond=None)[0]
+            from scipy.optimize import lsq_linear
+
+            lb, ub = np.minimum(ref.lo - xb, 0.0), np.maximum(ref.hi - xb, 0.0)
+            return lsq_linear(Jw, sw * r, bounds=(lb, ub), method="bvls").x
+
+        def on_bounds(x) -> np.ndarray:
+            eps = 1e-9 * np.maximum(np.abs(ref.lo), np.abs(ref.hi))
+            return np.where(x <= ref.lo + eps, -1, np.where(x >= ref.hi - eps, 1, 0))
+
+        active_ref = on_bounds(ref.x)
+
+        def refusal_bounded(x, rms) -> str | None:
+            if not np.all(np.isfinite(x)):
+                return "non-finite step"
+            rel = float((np.abs(x - ref.x) / np.maximum(np.abs(ref.x), 1e-12)).max())
+            if rel > o.trust_rel:
+                return f"step {100 * rel:.1f} % from the reference > trust region {100 * o.trust_rel:.0f} %"
+            if not np.array_equal(on_bounds(x), active_ref):
+                # the linearisation about the reference holds for its active set; where that
+                # changes, the full fit's answer was not a step's (foreign_01: 0.7 standard
+                # errors away, at a higher residual)
+                return "the step changes which parameters are on their bounds"
+            if rms > limit:
+                return f"predicted residual {rms:.2e} rad/s > {limit:.2e}"
+            return None
+
+        if bounded:
+            refusal = refusal_bounded  # noqa: F811 - the box is kept by the step itself
+
         # Gauss-Newton step from the reference point (linear model about x_ref)
         r0 = om - crank(ref.pressures)
-        dx, *_ = np.linalg.lstsq(Jw, sw * r0, rcond=None)
-        x = ref.x + dx
-        r_lin = r0 - ref.jac @ dx
+        dx = step(r0, ref.x)
+        x = np.clip(ref.x + dx, ref.lo, ref.hi) if bounded else ref.x + dx
+        r_lin = r0 - ref.jac @ (x - ref.x)
         rms = float(np.sqrt(np.mean(r_lin ** 2)))
         why = refusal(x, rms)
         if why is not None:
@@ -679,9 +729,9 @@ class Identifier:
                                                 ivc_state=ref.ivc_states[k]) for k in range(n)]
             P1 = np.vstack([r.pressure_pa for r in runs])
             r1 = om - crank(P1)
-            dx1, *_ = np.linalg.lstsq(Jw, sw * r1, rcond=None)
-            x1 = x + dx1
-            r_lin1 = r1 - ref.jac @ dx1
+            dx1 = step(r1, x)
+            x1 = np.clip(x + dx1, ref.lo, ref.hi) if bounded else x + dx1
+            r_lin1 = r1 - ref.jac @ (x1 - x)
             rms1 = float(np.sqrt(np.mean(r_lin1 ** 2)))
             why = refusal(x1, rms1)
             if why is not None:
