@@ -1,0 +1,29 @@
+"""benchmarks/genset_product.py on one genset load point through the product's commands
+(issue 16's first acceptance item): ``monitor import-daq`` of the 4 E0 full-load records of
+../shared/data/tue-genset into one recording, then ``monitor identify --source pressure`` and
+``--source speed`` each give a per-cylinder result. Skipped when the data is absent; the
+recording goes to pytest's tmp_path. About 20-40 s (no diagnosis)."""
+from __future__ import annotations
+
+import pytest
+
+from benchmarks import genset_product as gp
+
+need_data = pytest.mark.skipif(not gp.have_data(), reason="TU/e genset data not available at ../shared/data/tue-genset")
+
+
+@need_data
+def test_identify_gives_a_per_cylinder_result_from_both_sources(tmp_path):
+    files = gp.record_files("E0-FullLoad")
+    assert len(files) == 4
+    row = gp.run_load_point("E0-FullLoad", files, tmp_path, diagnose=False)
+    codes = {k: v["exit_code"] for k, v in row["commands"].items()}
+    assert codes == {"import_daq": 0, "identify_pressure": 0, "identify_speed": 0}, row["failures"]
+    assert row["identify_per_cylinder"] == {"pressure": True, "speed": True}
+    p = row["pressure_fit"]["steady"]
+    s = row["speed_fit"]["steady"]
+    for k in ("m", "duration_deg", "cf"):
+        assert p[k] is not None and p[k] > 0
+        assert s[k] is not None and s[k] > 0
+    assert s["imep_bar"] > 0
+    assert row["measured_imep"]["imep_bar"] > 0
