@@ -20,6 +20,8 @@ effect), each a measurement with our own functions:
    that vary as the foreign simulator's do, against their mean parameters.
 5. ``valve_train``: the conservative valve-spring and valve-inertia torque our crank model
    leaves out (the foreign one has it), per order, and the speed ripple it makes.
+6. ``cranking``: the compression ratio from the cranking trace with our crevice volume and
+   ring-gap (blow-by) area on and off: whether the trace itself tells them apart.
 
     python -m benchmarks.foreign_differences --out benchmarks/results/foreign_differences [--name foreign_01]
 
@@ -214,6 +216,21 @@ def analyse(name: str, data: Path = DATA) -> dict:
                                           "simulator's variation; one Wiebe fit (m, duration, CF, offset) on the averaged "
                                           "pressure"}
 
+    # -- 6. cranking: CR against crevice and blow-by ----------------------------------------------------
+    from monitor.identify.cranking import fit_compression_ratio
+
+    crank = [c for c in segs if c.mode == "cranking" and c.blocks]
+    if crank:
+        om_c, lam_c, n_c = crank[0].mean_omega()
+        rows = []
+        for crev in (rec.engine.model.crevice_volume_fraction, 0.0):
+            for gap in (0.0, 0.04, rec.engine.model.ring_gap_area_mm2, 0.16):
+                c = rec.engine.replace(model={"ring_gap_area_mm2": gap, "crevice_volume_fraction": crev})
+                f = fit_compression_ratio(c, om_c, inputs_from_op(crank[0].op), measurement=MeasurementOperator(c, lam_c))
+                rows.append({"crevice_volume_fraction": crev, "ring_gap_area_mm2": gap,
+                             "compression_ratio": f.compression_ratio, "residual_rms_rad_s": f.residual_rms_rad_s})
+        out["cranking"] = {"cycles": n_c, "true_compression_ratio": cr_true, "fits": rows}
+
     # -- 5. valve-train torque ---------------------------------------------------------------------------
     vs = key.get("crank_dynamics", {}).get("valve_spring", {})
     j = float(key.get("crank_dynamics", {}).get("J_rotating_total_kgm2", cfg.inertia.crankshaft + cfg.inertia.flywheel))
@@ -285,6 +302,13 @@ def render(o: dict) -> str:
               f"{c['cycles']} cycles with sigma {c['sigma']}: the 10-90 burn angle of the mean parameters "
               f"{c['burn_10_90_of_mean_parameters_deg']:.2f} deg, fitted on the averaged pressure "
               f"{c['burn_10_90_fitted_on_average_deg']:.2f} deg ({c['burn_10_90_bias_pct']:+.1f} %)."]
+    c = o.get("cranking")
+    if c:
+        L += ["", f"## Cranking ({c['cycles']} cycles): CR against crevice and blow-by (true CR {c['true_compression_ratio']})", "",
+              "| crevice fraction | ring gap [mm^2] | CR | residual [rad/s] |", "|---|---|---|---|"]
+        for r in c["fits"]:
+            L.append(f"| {r['crevice_volume_fraction']:g} | {r['ring_gap_area_mm2']:g} | {r['compression_ratio']:.3f} | "
+                     f"{r['residual_rms_rad_s']:.4f} |")
     v = o["valve_train"]
     L += ["", "## Valve-train torque (left out of our crank model)", ""]
     for k in ("ours", "foreign_key"):
