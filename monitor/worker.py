@@ -115,7 +115,12 @@ class IdentifyOptions:
     full fit's projected steps, the reference fit's active set kept: it is refused when it
     changes which parameters are on their bounds. Without it a step that reached a bound was refused, so every
     block whose reference fit had a parameter on a bound got a full fit (foreign recordings:
-    all of them).
+    all of them). ``same_inputs_warm``: a new operating point (``op_id``) whose cycle inputs
+    equal the previous fired block's (:func:`inputs_for`: a change only in what the fits do
+    not use, e.g. the foreign recordings' second ``/bench/operating_point`` that adds the
+    measured load torque to the same point) keeps the warm start, the reference and the
+    Jacobian; without it the first block after it is fitted from the correlations again.
+    Only for blocks with an operating point from the source.
     """
 
     strategy: str = "reuse"
@@ -132,6 +137,7 @@ class IdentifyOptions:
     cranking_stderr_tol: float | None = 0.02
     linear_measurement: bool = True
     reuse_active_bounds: bool = True
+    same_inputs_warm: bool = True
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
@@ -166,7 +172,8 @@ class IdentifyOptions:
         every speed-up added since is switched off here (``tests/test_node_speed.py``
         computes its reference values with these options). ``kw``: further options."""
         return cls(**{"warm_jacobian": False, "cranking_stderr_tol": None, "linear_measurement": False,
-                      "reuse_active_bounds": False, **kw})
+                      "reuse_active_bounds": False,
+                      "same_inputs_warm": False, **kw})
 
 
 @dataclass(eq=False)
@@ -364,6 +371,7 @@ class SessionMemory:
     last_cfg: EngineConfig | None = None
     last_start: list[dict] | None = None
     last_speed_rpm: float | None = None
+    last_inputs: CycleInputs | None = None
     counts: dict = field(default_factory=dict)  # full_fits, reuse_steps, cranking_fits (over restarts)
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
@@ -508,34 +516,42 @@ class Identifier:
         speed = cycle_mean_speed_rpm(item.omega_rad_s)
         notes: list[str] = []
         # same operating point, same engine, no speed jump: warm start
-        same = (mem.last_op_id == item.op_id and mem.last_cfg is not None and mem.last_cfg == cfg_id
+        # (only with operating points from the source: without them an op_id change is all that
+        # says the point changed)
+        same_inputs = (self.options.same_inputs_warm and item.op is not None and mem.last_inputs is not None
+                       and mem.last_inputs == inputs)
+        same_point = mem.last_op_id == item.op_id or same_inputs
+        same = (same_point and mem.last_cfg is not None and mem.last_cfg == cfg_id
                 and mem.last_start is not None and mem.last_speed_rpm is not None
                 and abs(speed / mem.last_speed_rpm - 1.0) < self.options.speed_jump_rel)
-        if mem.last_op_id == item.op_id and mem.last_speed_rpm is not None and not same \
+        if same_point and mem.last_speed_rpm is not None and not same \
                 and abs(speed / mem.last_speed_rpm - 1.0) >= self.options.speed_jump_rel:
             notes.append(f"mean speed jumped {mem.last_speed_rpm:.0f} -> {speed:.0f} rpm: start values re-seeded "
                          "from the correlations")
         ref = self._ref
-        if ref is not None and not (same and ref.op_id == item.op_id and ref.cfg_id == cfg_id and ref.inputs == inputs):
+        if ref is not None and not (same and (ref.op_id == item.op_id or same_inputs) and ref.cfg_id == cfg_id
+                                    and ref.inputs == inputs):
             ref = self._ref = None
         if self.options.strategy == "reuse" and ref is not None \
                 and not (self.options.refit_every and ref.steps >= self.options.refit_every):
             res = self._reuse_step(item, ref, speed, cfg_id)
             if res is not None:
                 res.warnings = notes + res.warnings
-                self._remember(item, cfg_id, res, speed)
+                self._remember(item, cfg_id, res, speed, inputs)
                 return res
             notes.append(f"reuse step refused ({self.last_refusal}): full fit")
         start = mem.last_start if same else None
         res = self._full_fit(item, cfg_id, inputs, speed, start)
         res.warnings = notes + res.warnings
-        self._remember(item, cfg_id, res, speed)
+        self._remember(item, cfg_id, res, speed, inputs)
         return res
 
-    def _remember(self, item: WorkItem, cfg_id: EngineConfig, res: BlockResult, speed: float) -> None:
+    def _remember(self, item: WorkItem, cfg_id: EngineConfig, res: BlockResult, speed: float,
+                  inputs: CycleInputs | None = None) -> None:
         mem = self.memory
         with mem.lock:
             mem.last_op_id, mem.last_cfg, mem.last_speed_rpm = item.op_id, cfg_id, speed
+            mem.last_inputs = inputs
             mem.last_start = [{"form_factor": c.form_factor, "duration_deg": c.duration_deg, "cf_heat": c.cf_heat}
                               for c in res.cylinders]
 
@@ -550,8 +566,8 @@ class Identifier:
         jac = None
         w = self._warm_jac
         wheel = "wheel_uncorrected" in item.flags
-        if self.options.warm_jacobian and start is not None and w is not None and w[0] == item.op_id \
-                and w[1] == cfg_id and w[2] == inputs and w[4] == wheel:
+        if self.options.warm_jacobian and start is not None and w is not None \
+                and (w[0] == item.op_id or self.options.same_inputs_warm) and w[1] == cfg_id and w[2] == inputs and w[4] == wheel:
             # d residual / dx does not depend on the measured trace: a close start Jacobian. Not
             # across a change of the wheel correction: the optimum moves far, and the warm
             # path (one-sweep Broyden steps) then stopped in a worse point (foreign_07, the
