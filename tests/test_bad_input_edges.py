@@ -168,3 +168,25 @@ def test_node_reports_swapped_batches_as_reordered(session_events):
     warn = _node_events(cfg, out)
     assert [txt for _, txt in warn] == ["signal chain: 1 reordered batches in this edge batch (1 in the session)"]
     assert warn[0][0] == events[a].log_time_ns  # at the late batch's time
+
+
+def test_a_counter_and_timer_restart_is_not_taken_for_a_late_batch(rec, batches):
+    # an acquisition reset: counter and timer start again from 0 at batch 250. Behind in
+    # counter and "in the past" in ticks, like a late batch, but far behind: it must go to the
+    # decode stage as a restart (it would otherwise be dropped as stale, and all after it)
+    i = 250
+    t0 = int(batches[i].ticks[0]) - 1000
+    mask = (1 << rec.engine.sensor.timer_bits) - 1
+    reset = batches[:i] + [dc_replace(b, counter=(k * 58) % 65536, ticks=(b.ticks - t0) & mask)
+                           for k, b in enumerate(batches[i:])]
+    assert _counter_ahead_of(reset[i], batches[i]) < -4 * 4 * 58
+    chain, out, _ = _run(rec.engine, reset)
+    ref, ref_out, _ = _run(rec.engine, reset, dc_replace(OPTS, reorder_batches=0))
+    assert chain.stats.counter_restarts == ref.stats.counter_restarts == 1
+    assert chain.stats.stale == 0 and chain.stats.edges_in == ref.stats.edges_in
+    _same_blocks(out, ref_out)
+    assert out[-1].t_end_ns > 0 and len(out) >= 8
+
+
+def _counter_ahead_of(b, ref):
+    return ((int(b.counter) - int(ref.counter) + 32768) & 0xFFFF) - 32768

@@ -230,6 +230,11 @@ def _as_int_array(name: str, v, n: int | None) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
+#: a batch at most this many times ``reorder_batches`` batches behind the next expected
+#: counter, and older than the last batch fed, is a late (stale) batch; further behind, a restart
+STALE_BATCHES = 4
+
+
 def _counter_ahead(counter: int, expected: int) -> int:
     """How far ``counter`` is ahead of ``expected`` (signed 16-bit difference, -32768..32767)."""
     return ((int(counter) - int(expected) + 32768) & 0xFFFF) - 32768
@@ -418,13 +423,16 @@ class SignalChain:
                 return out + self.feed(batch)
             self._held.append(batch)
             return []
-        if d < 0 and _counter_ahead((int(batch.counter) + len(batch)) % 65536, self._next_counter) <= 0 \
+        if -STALE_BATCHES * limit * len(batch) <= d < 0 \
+                and _counter_ahead((int(batch.counter) + len(batch)) % 65536, self._next_counter) <= 0 \
                 and self._last_tick is not None \
                 and ((self._last_tick - int(batch.ticks[-1])) & self._tick_mask) <= self._tick_mask // 2:
-            # wholly behind in counter and in time: a batch later than the hold waits for (or a
-            # repeated one). Its edges were declared lost already; dropped as stale. (Fed to the
-            # decode stage, more than restart_threshold edges behind, it would be taken as a
-            # counter restart and cost the intact edges after it.)
+            # wholly behind in counter (by at most STALE_BATCHES x reorder_batches batches) and in
+            # time: a batch later than the hold waits for, or a repeated one. Its edges were
+            # declared lost already; dropped as stale. (Fed to the decode stage, more than
+            # restart_threshold edges behind, it would be taken as a counter restart and cost the
+            # intact edges after it.) Further behind it is left to the decode stage: a counter
+            # restart (an acquisition reset, its timer too) must not be dropped.
             self._stale_batch_edges += len(batch)
             return self._release_contiguous()
         # a jump no late batch could fill, a counter restart, a partly new batch: as it came
