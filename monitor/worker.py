@@ -15,7 +15,8 @@ queue) into a :class:`~monitor.results.BlockResult`:
 Start values. The first fired block of an operating point is fitted from the correlations
 (Bonatesta, Lindstrom: ``start=None``); every later one is warm-started from the previous
 block's per-cylinder result. A new operating point (the node gives every
-``/bench/operating_point`` change a new ``op_id``), a mean-speed jump of more than
+``/bench/operating_point`` change a new ``op_id``; one with the same cycle inputs counts as
+the same point, ``IdentifyOptions.same_inputs_warm``), a mean-speed jump of more than
 ``speed_jump_rel`` or a new compression ratio re-seeds from the correlations.
 
 Jacobian reuse (``strategy="reuse"``, the default). A full Levenberg-Marquardt fit costs
@@ -32,10 +33,12 @@ x = x_ref + argmin ||r0 - J dx||. This is the simplified (frozen-Jacobian) Newto
 (Dennis & Schnabel, "Numerical methods for unconstrained optimization", 1983, sec. 5.5):
 its fixed point differs from the exact optimum by (J(x) - J_ref)^T r, second order in the
 step. Every step is measured from x_ref (errors do not accumulate). The step is accepted
-while it stays within ``trust_rel`` of x_ref, inside the bounds, and the predicted
-residual is not above ``residual_growth`` times the reference fit's (or the block noise);
-otherwise the block gets a full fit warm-started from the previous block's result, which
-becomes the new reference. IMEP and MFB50 follow from the same finite-difference runs to first order;
+while it stays within ``trust_rel`` of x_ref, inside the bounds (with
+``reuse_active_bounds``: the step is solved within the bounds and keeps the reference's
+active set), and the predicted residual is not above ``residual_growth`` times the
+reference fit's (or the block noise); otherwise the block gets a full fit warm-started
+from the previous block's result (and, ``warm_jacobian``, the previous full fit's
+Jacobian), which becomes the new reference. IMEP and MFB50 follow from the same finite-difference runs to first order;
 standard errors are the LM formula sqrt(diag((J^T J)^-1) * s^2) with the predicted
 residual. A mean speed more than ``speed_tol_rel`` away from the reference's re-runs the
 four cylinders at x_ref at the new speed (J is kept). ``refine_steps`` (default 1) adds
@@ -567,7 +570,8 @@ class Identifier:
         w = self._warm_jac
         wheel = "wheel_uncorrected" in item.flags
         if self.options.warm_jacobian and start is not None and w is not None \
-                and (w[0] == item.op_id or self.options.same_inputs_warm) and w[1] == cfg_id and w[2] == inputs and w[4] == wheel:
+                and (w[0] == item.op_id or self.options.same_inputs_warm) and w[1] == cfg_id and w[2] == inputs \
+                and w[4] == wheel:
             # d residual / dx does not depend on the measured trace: a close start Jacobian. Not
             # across a change of the wheel correction: the optimum moves far, and the warm
             # path (one-sweep Broyden steps) then stopped in a worse point (foreign_07, the

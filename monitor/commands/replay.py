@@ -2,7 +2,10 @@
 identification worker, sinks), with a progress bar and a final per-cylinder table.
 
 Without ``--realtime`` the file is read as fast as the node takes it and the player waits
-for the worker (``--overflow wait``): every block is identified on its own. With
+for the worker (``--overflow wait``): every block is identified on its own (``--speed`` only
+applies with ``--realtime``; nothing throttles an unpaced replay to the wall clock).
+``--reference-identification`` identifies as before the issue-15 replay speed-ups
+(``IdentifyOptions.reference()``), for comparisons. With
 ``--realtime`` the recording is paced at bench time and the node behaves as on a live bus
 (``--overflow merge``: acquisition never waits, late blocks are merged or skipped).
 
@@ -51,6 +54,10 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine-steps", type=int, default=1, metavar="N",
                    help="reuse: Gauss-Newton steps with the exact residual after the reuse step (default 1; "
                         "0 is about 4x faster and within about a third of the block noise of a full fit)")
+    p.add_argument("--reference-identification", action="store_true",
+                   help="identify as before the replay speed-ups of issue 15 (IdentifyOptions.reference(): no warm "
+                        "Jacobian, no bounded reuse step, cranking fit to ftol/xtol, scipy measurement operator); "
+                        "for comparisons, several times slower")
     p.add_argument("--diagnose-every", type=int, default=6, metavar="N",
                    help="run the diagnosis each time the fired operating point has N new steady blocks, on its "
                         "latest --diagnose-max-blocks blocks, in a low-priority thread (default 6; 0 = off)")
@@ -109,7 +116,8 @@ def node_options(args: argparse.Namespace, overflow: str, **kw):
     return NodeOptions(cycles_per_block=args.cycles_per_block, queue_blocks=args.queue_blocks, overflow=overflow,
                        speed_trace=bool(args.speed_trace), diagnose_every_blocks=args.diagnose_every,
                        diagnose_max_blocks=args.diagnose_max_blocks,
-                       identify=IdentifyOptions(strategy=args.strategy, refine_steps=args.refine_steps), **kw)
+                       identify=(IdentifyOptions.reference if getattr(args, "reference_identification", False)
+                                 else IdentifyOptions)(strategy=args.strategy, refine_steps=args.refine_steps), **kw)
 
 
 def _fmt(v, digits=3) -> str:
