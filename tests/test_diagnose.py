@@ -173,6 +173,21 @@ def test_hidden_effect_default_set(tmp_path, cause):
                 assert p["mfb10_deg_atdc"] < p["mfb50_deg_atdc"] < p["mfb90_deg_atdc"]
 
 
+@pytest.mark.parametrize("cause", ["none", "misfire"])
+def test_hidden_effect_on_a_recording_like_those_from_elsewhere(tmp_path, cause):
+    """Issue 15: the bench's recordings like the foreign ones (no motored phase, 6 cranking
+    cycles, a production wheel of 0.03 deg rms and 0.04 deg run-out, 8 s fired): a clean one
+    is 'none' (the normal wheel is learned while firing, not named), a misfire is named."""
+    from monitor.diagnose.evaluate import PRODUCTION, PRODUCTION_SESSION
+
+    path = tmp_path / f"{cause}.mcap"
+    truth = make_recording(path, cause, 31 + len(cause), 3000.0, 1.0, usual=PRODUCTION, **PRODUCTION_SESSION)
+    assert truth["motored"] is False
+    res = diagnose_recording(path)
+    assert res["wheel"].get("phase") == "fired", res["wheel"]
+    assert res["verdict"] == cause, [(f["cause"], round(f["score"], 2)) for f in res["findings"][:4]]
+
+
 ALL = ["none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
        "tooth_pitch", "runout", "load_ripple", "heat_transfer"]
 
