@@ -52,6 +52,7 @@ demo: $(STAMP)
 diagnose-eval: $(STAMP)
 	$(PY) -m monitor.diagnose.evaluate --n 50 --out benchmarks/results/diagnose_eval
 	$(PY) -m monitor.diagnose.evaluate --n 20 --variant other --out benchmarks/results/diagnose_eval_other
+	$(PY) -m monitor.diagnose.evaluate --n 20 --variant production --out benchmarks/results/diagnose_eval_production
 
 # the 8 foreign-bench recordings (../shared/data/foreign-bench, not in the repository; skipped when absent)
 foreign-eval: $(STAMP)
