@@ -112,10 +112,19 @@ class InertiaTable:
 
 @dataclass(frozen=True)
 class WheelTable:
+    """``unreliable_intervals_after_gap`` / ``_before_gap``: tooth intervals right after /
+    before the missing-tooth gap whose times the signal chain must not trust (a weak or
+    shifted pulse next to the gap). Their edges (teeth 0..after-1 and the last ``before``
+    teeth of the revolution) are left out of the 1-deg reconstruction, which bridges the
+    hole from the trusted edges on either side; the measurement operator does the same on
+    a model trace. 0 (default): every edge is used."""
+
     teeth: int = 60
     missing: int = 2
     first_tooth_to_tdc1_deg: float = 90.0
     cam_sensor: bool = True
+    unreliable_intervals_after_gap: int = 0
+    unreliable_intervals_before_gap: int = 0
 
 
 @dataclass(frozen=True)
@@ -400,6 +409,19 @@ def _check_sizing(cfg: EngineConfig) -> None:
     w, s = cfg.wheel, cfg.sensor
     if not 0 <= w.missing < w.teeth // 2:
         raise EngineConfigError("wheel.missing", f"must be in 0..teeth/2 - 1 (0..{w.teeth // 2 - 1}), got {w.missing}")
+    na, nb = w.unreliable_intervals_after_gap, w.unreliable_intervals_before_gap
+    for key, n in (("unreliable_intervals_after_gap", na), ("unreliable_intervals_before_gap", nb)):
+        if n < 0:
+            raise EngineConfigError(f"wheel.{key}", f"must be >= 0 (tooth intervals next to the gap), got {n}")
+    if (na or nb) and w.missing < 1:
+        raise EngineConfigError("wheel.unreliable_intervals_after_gap" if na else "wheel.unreliable_intervals_before_gap",
+                                "needs a missing-tooth gap (wheel.missing >= 1)")
+    if na + nb > 2 * (w.missing + 1):
+        raise EngineConfigError(
+            "wheel.unreliable_intervals_after_gap",
+            f"unreliable_intervals_after_gap + unreliable_intervals_before_gap = {na} + {nb} must be at most "
+            f"2 (missing + 1) = {2 * (w.missing + 1)}: the hole the chain bridges at the gap may be at most "
+            "three times the gap")
     gap_s = (w.missing + 1) / w.teeth * 60.0 / SLOWEST_RPM
     wrap_s = 2.0**s.timer_bits / s.timer_hz
     if wrap_s <= gap_s:

@@ -10,6 +10,8 @@ signature of a 10 % form-factor change (~9e-3 rad/s rms). Comparing model and
 measurement through the same operator removes that bias: the model trace is turned
 into exact edge times (t = integral of dphi / omega) and passed through the same
 reconstruction and the same smoothing (the chain reports its lambda per block).
+Edges the engine file does not trust next to the gap (``wheel.unreliable_intervals_after_gap``
+/ ``_before_gap``) are left out here exactly as the chain leaves them out.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from ..engine.config import EngineConfig
 from ..signal.resample import cubic_speed
 from ..signal.smoothing import penalty_eigenvalues
 from ..signal.sync import WheelLayout
+from ..signal.wheel import trusted_edges
 
 DEG = np.pi / 180.0
 
@@ -30,11 +33,17 @@ class MeasurementOperator:
     def __init__(self, cfg: EngineConfig, smoothing_lambda: float = 0.0):
         lay = WheelLayout.from_config(cfg)
         raw = np.concatenate([np.mod(t0 + lay.tooth_angle_deg, 720.0) for t0 in lay.tooth0_crank_angle_deg])
+        # physical tooth of each edge; the edges the engine file does not trust next to the
+        # gap (wheel.unreliable_intervals_*) are left out, as the chain leaves them out
+        tooth = np.tile(np.arange(lay.tooth_angle_deg.size), len(lay.tooth0_crank_angle_deg))
+        use = trusted_edges(lay, int(getattr(cfg.wheel, "unreliable_intervals_after_gap", 0)),
+                            int(getattr(cfg.wheel, "unreliable_intervals_before_gap", 0)))
+        keep = use[tooth]
+        raw, tooth = raw[keep], tooth[keep]
         order = np.argsort(raw, kind="stable")
         edges = raw[order]
         self.edges = np.concatenate([edges - 720.0, edges, edges + 720.0])
-        # physical tooth of each edge (same order as self.edges)
-        tooth = np.tile(np.arange(lay.tooth_angle_deg.size), len(lay.tooth0_crank_angle_deg))
+        self._n_teeth = int(lay.tooth_angle_deg.size)
         self._edge_tooth = np.tile(tooth[order], 3)
         self.grid = np.arange(720.0)
         self.lam = float(smoothing_lambda)
@@ -42,8 +51,8 @@ class MeasurementOperator:
 
     def _edge_errors(self, tooth_error_deg: np.ndarray) -> np.ndarray:
         err = np.asarray(tooth_error_deg, dtype=float)
-        if err.shape != (int(self._edge_tooth.max()) + 1,):
-            raise ValueError(f"tooth_error_deg must have one value per tooth ({int(self._edge_tooth.max()) + 1}), "
+        if err.shape != (self._n_teeth,):
+            raise ValueError(f"tooth_error_deg must have one value per tooth ({self._n_teeth}), "
                              f"got shape {err.shape}")
         return err[self._edge_tooth]
 

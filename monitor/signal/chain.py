@@ -39,12 +39,12 @@ import numpy as np
 
 from ..engine.config import EngineConfig
 from . import kernels as K
-from .errors import EdgeInputError, SignalConfigError
+from .errors import EdgeInputError, SignalConfigError, SignalError
 from .smoothing import periodic_smoothing_spline, periodic_spline
 from .sync import WheelLayout
 from .types import EdgeBatch, OperatingPoint
 from .wheel import (WheelEstimate, estimate_from_state, first_order_design, load_estimate_into_state,
-                    reference_speed_factors, wheel_table)
+                    reference_speed_factors, trusted_edges, wheel_table)
 
 LEARNING_MODES = ("gated", "continuous", "off")
 
@@ -277,11 +277,22 @@ class SignalChain:
         self._fprm = np.zeros(K.FPRM_SIZE, np.float64)
         self._fprm[K.F_GAP_RATIO] = o.gap_ratio or self.layout.default_gap_ratio()
         self._fprm[K.F_TIMER_HZ] = self.timer_hz
-        self._fprm[K.F_MARGIN] = 3.0 * float(self.layout.interval_deg.max())
+        # edges next to the gap the engine file does not trust (wheel.unreliable_intervals_*):
+        # left out of the 1-deg reconstruction (MeasurementOperator leaves out the same)
+        na = int(getattr(cfg.wheel, "unreliable_intervals_after_gap", 0))
+        nb = int(getattr(cfg.wheel, "unreliable_intervals_before_gap", 0))
+        try:
+            self._use_edge = trusted_edges(self.layout, na, nb)
+        except SignalError as exc:
+            raise SignalConfigError(f"wheel.unreliable_intervals_after_gap / _before_gap: {exc}") from None
+        # a cycle needs two trusted edges before its start and after its end
+        pitch = float(self.layout.pitch_deg)
+        self._fprm[K.F_MARGIN] = max(3.0 * float(self.layout.interval_deg.max()), pitch * (na + 2),
+                                     pitch * (self.layout.missing + 3 + nb))
         self._fprm[K.F_T0_A] = self.layout.tooth0_crank_angle_deg[0]
         self._fprm[K.F_T0_B] = self.layout.tooth0_crank_angle_deg[1]
         self._fprm[K.F_LEARN_CURV] = float(o.learn_max_period_curvature)
-        self._wheel_f = wheel_table(self.layout)
+        self._wheel_f = wheel_table(self.layout, self._use_edge)
         self._exp_cam = np.ascontiguousarray(self.layout.expected_cam)
         self._pinv = np.ascontiguousarray(np.linalg.pinv(first_order_design(self.layout)))
         self._refspeed = np.ones((2, nt))

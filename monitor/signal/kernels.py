@@ -106,6 +106,7 @@ W_IV = 1            # nominal interval angle, deg
 W_COS = 2           # cos / sin of the tooth's nominal crank angle (run-out basis)
 W_SIN = 3
 W_FRAC = 4          # mid-interval angle as a fraction of the revolution
+W_USE = 5           # 1: the tooth's edge is a resampling node; 0: not trusted (wheel.unreliable_intervals_*)
 
 # ---- cycle flags ----------------------------------------------------------------------
 FLAG_CORRECTED = 1
@@ -239,7 +240,8 @@ def _learn(S, iprm, fprm, wheel_f, pinv, refspeed):
 def _cycle(S, c0, nr, iprm, fprm, wheel_f, out_omega, out_tt, out_meta):
     """Resample one 720 deg cycle starting at segment angle ``c0`` onto the 1 deg grid.
 
-    Nodes are (corrected tooth angle, edge time); omega at each grid angle is 1/t'(phi) of
+    Nodes are (corrected tooth angle, edge time) of the trusted edges (``W_USE``; the
+    untrusted ones next to the gap are bridged by the same cubics); omega at each grid angle is 1/t'(phi) of
     the cubic through the four nodes around it (two on each side), i.e. the derivative of
     local cubic interpolation of time over angle. It reproduces every tooth interval's
     exact time and is third-order accurate in the interval length, where a mid-interval
@@ -261,12 +263,16 @@ def _cycle(S, c0, nr, iprm, fprm, wheel_f, out_omega, out_tt, out_meta):
         elif src == 2:
             flags |= FLAG_PHASE_ASSUMED
         for p in range(nt):
+            if wheel_f[W_USE, p] == 0.0:
+                continue
             node_phi[j] = u + wheel_f[W_TOOTH, p] + dapp[p]
             node_t[j] = ring_t[slot, p]
             j += 1
-    node_phi[j] = ring_u[head] + 360.0
-    node_t[j] = ring_t[head, nt]
-    nn = j + 1
+    if wheel_f[W_USE, 0] != 0.0:
+        node_phi[j] = ring_u[head] + 360.0
+        node_t[j] = ring_t[head, nt]
+        j += 1
+    nn = j
     oc = ist[N_OUT]
     if oc >= out_omega.shape[0]:
         ist[N_OVERFLOW] += 1

@@ -55,11 +55,34 @@ def first_order_design(layout: WheelLayout) -> np.ndarray:
     return np.stack([np.ones_like(phi), np.cos(phi), np.sin(phi)], axis=1)
 
 
-def wheel_table(layout: WheelLayout) -> np.ndarray:
-    """The constant per-tooth rows the kernel needs (see ``kernels.W_*``)."""
+def trusted_edges(layout: WheelLayout, after_gap: int = 0, before_gap: int = 0) -> np.ndarray:
+    """Per physical tooth: whether its edge is used in the 1-deg reconstruction.
+
+    ``after_gap`` / ``before_gap`` (the engine file's ``wheel.unreliable_intervals_*_gap``):
+    tooth intervals right after / before the gap that are not trusted. Not trusting the
+    first ``after_gap`` intervals after the gap means not trusting the edges of teeth
+    0..after_gap-1 (each bounds an untrusted interval and the one before it, the gap
+    included); likewise the last ``before_gap`` teeth before the gap. The time between the
+    trusted edges on either side is still exact, so the hole is bridged from them."""
+    nt = layout.n_teeth
+    a, b = int(after_gap), int(before_gap)
+    if a < 0 or b < 0 or a + b > nt - 4:
+        raise SignalError(f"untrusted intervals after/before the gap ({a}, {b}) must be >= 0 and leave >= 4 "
+                          f"of the {nt} edges")
+    use = np.ones(nt, dtype=bool)
+    use[:a] = False
+    if b:
+        use[nt - b:] = False
+    return use
+
+
+def wheel_table(layout: WheelLayout, use_edge: np.ndarray | None = None) -> np.ndarray:
+    """The constant per-tooth rows the kernel needs (see ``kernels.W_*``); ``use_edge``: see
+    :func:`trusted_edges` (None: every edge)."""
     x = first_order_design(layout)
     frac = (layout.tooth_angle_deg + 0.5 * layout.interval_deg) / 360.0
-    return np.ascontiguousarray(np.stack([layout.tooth_angle_deg, layout.interval_deg, x[:, 1], x[:, 2], frac]))
+    use = np.ones(layout.n_teeth) if use_edge is None else np.asarray(use_edge, dtype=np.float64)
+    return np.ascontiguousarray(np.stack([layout.tooth_angle_deg, layout.interval_deg, x[:, 1], x[:, 2], frac, use]))
 
 
 def reference_speed_factors(layout: WheelLayout, ripple_rel: np.ndarray) -> np.ndarray:
