@@ -149,7 +149,11 @@ def _closer(before: float, after: float):
 
 def summarize(rows: list[dict], causes=CAUSES) -> tuple[dict, list[str]]:
     """Confusion table and gain table (markdown lines) of evaluation rows."""
-    labels = list(causes) + ["error"]
+    from monitor.diagnose.engine import CAUSES as NAMEABLE
+
+    # every cause the diagnosis can name is a column (combustion_efficiency is nameable but not
+    # drawn as a hidden effect here)
+    labels = list(causes) + [c for c in NAMEABLE if c not in causes] + ["error"]
     table = {c: {v: 0 for v in labels} for c in causes}
     for r in rows:
         table[r["cause"]][r["verdict"] if r["verdict"] in labels else "error"] += 1
