@@ -253,20 +253,32 @@ def pressure_imep(cfg: EngineConfig, cycles) -> dict[int, np.ndarray]:
     integral of p dV over the cycle's 720 deg divided by the displacement. A sensor offset
     drops out (the integral of dV over a cycle is zero), so does the clearance volume;
     ``cycles``: ``PressureCycle`` records (1-deg windows of 720 deg)."""
-    from ..engine.geometry import Geometry, volume_array
+    from ..engine.geometry import Geometry
 
     geom = Geometry.from_config(cfg)
     out: dict[int, list[float]] = {}
+    for c, imep in _cycle_imeps(cycles, geom):
+        out.setdefault(int(c.cylinder), []).append(imep(0.0))
+    return {k: np.asarray(v) for k, v in sorted(out.items())}
+
+
+def _cycle_imeps(cycles, geom):
+    """(cycle, imep(shift_deg)) for every complete finite 720-deg window: ``imep`` is the
+    cycle's net IMEP with its angles shifted by ``shift_deg`` (0: as recorded)."""
+    from ..engine.geometry import volume_array
+
     for c in cycles:
         p = np.asarray(c.pressure_pa, dtype=float)
         n = int(round(720.0 / float(c.step_deg)))
         if p.size < n or not np.all(np.isfinite(p[:n])):
             continue
         p = p[:n]
-        v = volume_array(np.radians(float(c.angle_start_deg) + float(c.step_deg) * np.arange(n)), geom)
-        w = float(np.sum(0.5 * (p + np.roll(p, -1)) * (np.roll(v, -1) - v)))
-        out.setdefault(int(c.cylinder), []).append(w / geom.displacement_m3)
-    return {k: np.asarray(v) for k, v in sorted(out.items())}
+        a = float(c.angle_start_deg) + float(c.step_deg) * np.arange(n)
+
+        def imep(shift: float, p=p, a=a) -> float:
+            v = volume_array(np.radians(a + shift), geom)
+            return float(np.sum(0.5 * (p + np.roll(p, -1)) * (np.roll(v, -1) - v))) / geom.displacement_m3
+        yield c, imep
 
 
 #: uncertainty of the crank-angle assignment of an indicating channel without a TDC probe or a
@@ -290,23 +302,13 @@ def pressure_imep_targets(cfg: EngineConfig, cycles, tdc_sigma_deg: float = PRES
     Brunt, M. F. J., Pond, C. R. (1997). Evaluation of techniques for absolute cylinder
     pressure correction. SAE 970036 (the TDC error as the dominant IMEP error).
     """
-    from ..engine.geometry import Geometry, volume_array
+    from ..engine.geometry import Geometry
 
     geom = Geometry.from_config(cfg)
     h = 0.25
     per: dict[int, list[tuple[float, float]]] = {}
-    for c in cycles:
-        p = np.asarray(c.pressure_pa, dtype=float)
-        n = int(round(720.0 / float(c.step_deg)))
-        if p.size < n or not np.all(np.isfinite(p[:n])):
-            continue
-        p = p[:n]
-        a = float(c.angle_start_deg) + float(c.step_deg) * np.arange(n)
-
-        def work(shift: float) -> float:
-            v = volume_array(np.radians(a + shift), geom)
-            return float(np.sum(0.5 * (p + np.roll(p, -1)) * (np.roll(v, -1) - v))) / geom.displacement_m3
-        per.setdefault(int(c.cylinder), []).append((work(0.0), (work(h) - work(-h)) / (2 * h)))
+    for c, imep in _cycle_imeps(cycles, geom):
+        per.setdefault(int(c.cylinder), []).append((imep(0.0), (imep(h) - imep(-h)) / (2 * h)))
     out = {}
     for k, rows in sorted(per.items()):
         w = np.array([r[0] for r in rows])
