@@ -27,3 +27,8 @@ def test_identify_gives_a_per_cylinder_result_from_both_sources(tmp_path):
         assert s[k] is not None and s[k] > 0
     assert s["imep_bar"] > 0
     assert row["measured_imep"]["imep_bar"] > 0
+    # the engine file's wheel.unreliable_intervals_*_gap keep the weak-tooth intervals out of
+    # both sides of the speed fit: 17.95 rad/s before, 3.73 with them (block noise 0.29);
+    # 5.9 rad/s is the uncorrected wheel's tooth-to-tooth roughness (see
+    # tests/test_signal_gap_intervals.py), what the pitch errors left in the product allow
+    assert s["residual_rms_rad_s"] < 5.9, s["residual_rms_rad_s"]
