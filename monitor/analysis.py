@@ -340,6 +340,9 @@ def operating_point_findings(segs: list[Segment], cfg: EngineConfig | None = Non
             if inf.mode is not None and inf.mode != s.mode:
                 out.append(f"operating_point_mismatch: segment {i} is labelled {s.mode} by its operating-point "
                            f"message, but its data look {inf.mode} ({inf.reason}); the label is kept")
+            elif inf.mode is None and any(m is not None and m != s.mode for m in inf.block_modes):
+                out.append(f"operating_point_mismatch: segment {i} is labelled {s.mode} by its operating-point "
+                           f"message, but {inf.reason}; the label is kept")
     return out
 
 

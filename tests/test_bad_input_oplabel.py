@@ -137,3 +137,13 @@ def test_a_label_the_data_contradict_is_flagged_and_kept(tmp_path):
     assert len(mm) == 1 and "labelled motored" in mm[0] and "look fired" in mm[0], res.problems
     # the intact recordings carry no such finding
     assert not [q for q in analyze_recording(RECORDING).problems if "operating_point_" in q]
+
+
+def test_blocks_of_different_phases_give_no_mode():
+    # a segment holding a motored and a fired block (one label over two phases): no mode,
+    # the blocks' own modes in the reason; taken together they would have looked fired
+    mixed = _blocks(180.0, seed=1) + _blocks(120.0, scatter=0.03, seed=2)
+    inf = infer_mode(mixed, 4)
+    assert inf.mode is None and inf.block_modes == ("motored", "fired")
+    assert "different phases (fired 1, motored 1 blocks)" in inf.reason
+    assert infer_mode(_blocks(180.0) + _blocks(175.0, seed=3), 4).mode == "motored"

@@ -56,10 +56,12 @@ class ModeInference:
     scatter: float | None
     cycles: int
     reason: str
+    block_modes: tuple = ()
 
     def to_json(self) -> dict:
         return {"mode": self.mode, "speed_rpm": self.speed_rpm, "asymmetry_deg": self.asymmetry_deg,
-                "scatter": self.scatter, "cycles": self.cycles, "reason": self.reason}
+                "scatter": self.scatter, "cycles": self.cycles, "reason": self.reason,
+                "block_modes": list(self.block_modes)}
 
 
 def _relative(om: np.ndarray) -> np.ndarray:
@@ -84,7 +86,26 @@ def firing_order_components(omega_rad_s: np.ndarray, cylinders: int) -> np.ndarr
 
 def infer_mode(blocks, cylinders: int, *, cranking_max_rpm: float = CRANKING_MAX_RPM) -> ModeInference:
     """The operating mode of ``blocks`` (averaged cycles of one phase, see the module
-    docstring for the cues and their measured ranges)."""
+    docstring for the cues and their measured ranges). Each block is judged on its own
+    first (``block_modes``): blocks that look like different phases (a segment that holds
+    two, e.g. cranking and motored under one label) give no mode, with the blocks' modes in
+    the reason; otherwise the mode they agree on, the cues from all of them together."""
+    blocks = [b for b in blocks if int(b.cycles_used) > 0]
+    per = tuple(_infer_group([b], cylinders, cranking_max_rpm).mode for b in blocks)
+    decided = sorted({m for m in per if m is not None})
+    res = _infer_group(blocks, cylinders, cranking_max_rpm)
+    if len(decided) > 1:
+        counts = ", ".join(f"{m} {per.count(m)}" for m in decided)
+        return ModeInference(None, res.speed_rpm, None, None, res.cycles,
+                             f"its blocks look like different phases ({counts} blocks)", per)
+    if decided and res.mode != decided[0]:
+        res = ModeInference(decided[0], res.speed_rpm, res.asymmetry_deg, res.scatter, res.cycles,
+                            res.reason + f" (together; each block alone: {decided[0]})")
+    return ModeInference(res.mode, res.speed_rpm, res.asymmetry_deg, res.scatter, res.cycles, res.reason, per)
+
+
+def _infer_group(blocks, cylinders: int, cranking_max_rpm: float) -> ModeInference:
+    """The rules of the module docstring on ``blocks`` taken together."""
     blocks = [b for b in blocks if int(b.cycles_used) > 0]
     if not blocks:
         return ModeInference(None, float("nan"), None, None, 0, "no complete cycle to infer the operating point from")
