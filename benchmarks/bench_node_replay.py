@@ -77,7 +77,7 @@ def _agreement(ref: dict, new: dict) -> dict:
             continue
         if r.mode == "cranking":
             cr = max(cr, abs(n.compression_ratio - r.compression_ratio))
-        elif r.residual_rms_rad_s:
+        elif r.mode == "fired" and r.residual_rms_rad_s and r.residual_rms_rad_s == r.residual_rms_rad_s:
             rms_rel.append(n.residual_rms_rad_s / r.residual_rms_rad_s - 1.0)
         for c, cn in zip(r.cylinders, n.cylinders):
             for p in PARAMS:
