@@ -77,6 +77,47 @@ class Segment:
         return block_average(self.blocks)
 
 
+#: consecutive phases of one operating point (several DAQ records of one load point, each
+#: with its own operating-point message and a sync loss between them) are one phase when
+#: their mean speeds differ by less than this fraction and everything else is equal
+MERGE_SPEED_REL = 0.05
+
+
+def _same_point(a: OperatingPoint, b: OperatingPoint) -> bool:
+    if a.mode != b.mode or a.speed_rpm is None or b.speed_rpm is None:
+        return False
+    keys = ("load_torque_nm", "ignition_deg_btdc", "lambda_", "intake_pressure_pa", "intake_temperature_k",
+            "coolant_temperature_k")
+    if any(getattr(a, k, None) != getattr(b, k, None) for k in keys):
+        return False
+    return abs(a.speed_rpm - b.speed_rpm) <= MERGE_SPEED_REL * max(a.speed_rpm, b.speed_rpm)
+
+
+def merge_same_operating_points(segs: list[Segment]) -> list[Segment]:
+    """Consecutive segments of the same operating point (``_same_point``; not after lost
+    data) as one: their steady blocks, transient counts and pressure cycles together, the
+    first one's operating point with the cycle-weighted mean speed. Several 0.5 s DAQ
+    records of one load point then give one phase with a block per record instead of
+    phases too short to identify or to diagnose (which needs two blocks)."""
+    out: list[Segment] = []
+    for s in segs:
+        prev = out[-1] if out else None
+        if (prev is not None and s.after_loss is None and prev.after_loss is None and s.blocks and prev.blocks
+                and _same_point(prev.op, s.op)):
+            n_p = sum(b.cycles_used for b in prev.blocks)
+            n_s = sum(b.cycles_used for b in s.blocks)
+            speed = (prev.op.speed_rpm * n_p + s.op.speed_rpm * n_s) / (n_p + n_s)
+            extra = dict(prev.op.extra or {})
+            extra["merged_phases"] = int(extra.get("merged_phases", 1)) + 1
+            merged = Segment(replace(prev.op, speed_rpm=speed, extra=extra), prev.blocks + s.blocks,
+                             prev.pressure + s.pressure, prev.t_start_ns, s.t_end_ns,
+                             prev.transient_blocks + s.transient_blocks)
+            out[-1] = merged
+        else:
+            out.append(s)
+    return out
+
+
 def block_average(blocks, select: slice = slice(None),
                   smoothing_lambda: float | None = None) -> tuple[np.ndarray, float, int]:
     """Cycle-weighted mean of the averaged blocks ``blocks[select]`` as one smoothed trace.
@@ -699,6 +740,7 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
         progress("wheel", 0.5)
     # -- fired segments --------------------------------------------------------------------
     fired = []
+    segs = merge_same_operating_points(segs)
     fired_segs = [s for s in segs if s.mode == "fired" and s.blocks]
     for si, s in enumerate(fired_segs):
         entry = {"operating_point": s.op.to_json(), "blocks": len(s.blocks),

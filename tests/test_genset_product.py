@@ -32,3 +32,42 @@ def test_identify_gives_a_per_cylinder_result_from_both_sources(tmp_path):
     # 5.9 rad/s is the uncorrected wheel's tooth-to-tooth roughness (see
     # tests/test_signal_gap_intervals.py), what the pitch errors left in the product allow
     assert s["residual_rms_rad_s"] < 5.9, s["residual_rms_rad_s"]
+
+
+@need_data
+def test_the_records_of_one_load_point_are_one_phase_and_diagnosable(tmp_path):
+    # issue 16: 4 records of a load point (each its own operating-point message, a sync loss
+    # between them) were 4 fired phases of 10-11 cycles; identify used one record and
+    # diagnose exited 1 (it needs two blocks)
+    from monitor.analysis import analyze_recording
+    from monitor.cli import main
+    from monitor.commands.identify import summary_json
+
+    files = gp.record_files("E0-HalfLoad")
+    out = tmp_path / "half.mcap"
+    assert main(["import-daq", *map(str, files), "--out", str(out), "--wheel-column", "2", "--pressure-column", "3"]) == 0
+    d = summary_json(analyze_recording(out))
+    assert len(d["segments_fired"]) == 1
+    seg = d["segments_fired"][0]
+    assert seg["blocks"] == len(files) and seg["cycles"] >= 40
+    assert main(["diagnose", str(out), "--json"]) == 0
+
+
+def test_merge_same_operating_points_only_merges_one_point():
+    import numpy as np
+
+    from monitor.analysis import Segment, merge_same_operating_points
+    from monitor.signal.types import OperatingPoint
+
+    class B:  # the block fields the merge reads
+        def __init__(self, n):
+            self.cycles_used = n
+
+    def seg(rpm, load=None, mode="fired", after_loss=None):
+        return Segment(OperatingPoint(mode=mode, speed_rpm=rpm, load_torque_nm=load), [B(10)], [], 0, 0, 0,
+                       after_loss)
+    m = merge_same_operating_points([seg(250.0, mode="cranking"), seg(3000.0), seg(3060.0), seg(3300.0),
+                                     seg(3310.0, load=5.0), seg(3305.0, load=5.0, after_loss="lost chunk")])
+    assert [(s.mode, len(s.blocks)) for s in m] == [("cranking", 1), ("fired", 2), ("fired", 1), ("fired", 1),
+                                                   ("fired", 1)]
+    assert np.isclose(m[1].op.speed_rpm, 3030.0) and m[1].op.extra["merged_phases"] == 2

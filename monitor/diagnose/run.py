@@ -63,6 +63,13 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
                 segs_raw, segs = segs, segs3
             else:  # the corrected pass split the recording differently: use neither
                 wheel.update(learned=False, reason="the wheel-corrected pass found other segments")
+    from ..analysis import merge_same_operating_points
+
+    segs = merge_same_operating_points(segs)
+    if segs_raw is not None:
+        segs_raw = merge_same_operating_points(segs_raw)
+        if len(segs_raw) != len(segs):
+            segs_raw = None
     fired = _pick_fired(segs, quality)
     crank = [s for s in segs if s.mode == "cranking" and s.blocks]
     motored = [s for s in segs if s.mode == "motored" and len(s.blocks) >= 2]
