@@ -577,7 +577,8 @@ def _fit_warm(residual_sweep, residual, jac_sweep, x0, lo, hi, names, jacobian, 
             break
         if rnd > 0 and (fr.nfev == 1 or np.max(np.abs(fr.x - x) / np.where(fr.stderr > 0, fr.stderr, np.inf)) < 1.0):
             break  # converged from an exact residual and a fresh Jacobian (or within a step of one)
-        x = fr.x
+        # a result on a bound can come back a rounding error outside it: the next round starts inside
+        x = np.clip(fr.x, lo, hi)
         for k, p in enumerate(unpack(x)):  # the full periodic model at this point
             sm.cylinder(k, *p)
         if fr.njev and last_jac_x and np.array_equal(last_jac_x[-1], x):
