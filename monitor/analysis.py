@@ -820,7 +820,11 @@ def _avg_pressure(cycles: list[PressureCycle], cylinder: int):
 
 
 def _pressure_fits(cfg: EngineConfig, seg: Segment, segs: list[Segment]) -> dict:
-    from .identify.pressure import calibrate_motored, fit_pressure
+    """Per cylinder: the pressure fit of the segment's averaged trace. An unpegged trace (a raw
+    piezo channel, as ``monitor import-daq`` writes by default) is recognised from its own
+    compression stroke and pegged polytropically first (``pegging_plan``: why from the trace
+    and not from an import flag, and the intake pressure when the recording gives none)."""
+    from .identify.pressure import calibrate_motored, fit_pressure, pegging_plan
 
     out = {}
     motored = [s for s in segs if s.mode in ("motored",) and s.pressure]
@@ -835,6 +839,8 @@ def _pressure_fits(cfg: EngineConfig, seg: Segment, segs: list[Segment]) -> dict
             if mt is not None:
                 cal = calibrate_motored(cfg, mt, inputs_from_op(motored[0].op))
                 shift = cal.tdc_shift_deg
-        pf = fit_pressure(cfg, tr, inputs_from_op(seg.op), tdc_shift_deg=shift)
-        out[str(k)] = pf.to_json() | ({"motored_offset_pa": cal.offset_pa} if cal else {})
+        inputs, offset_start, peg = pegging_plan(cfg, tr, inputs_from_op(seg.op), tdc_shift_deg=shift,
+                                                 intake_known=seg.op.intake_pressure_pa is not None)
+        pf = fit_pressure(cfg, tr, inputs, tdc_shift_deg=shift, offset_start=offset_start)
+        out[str(k)] = pf.to_json() | {"pegging": peg} | ({"motored_offset_pa": cal.offset_pa} if cal else {})
     return out

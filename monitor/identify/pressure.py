@@ -12,6 +12,13 @@ Two stages, as on an indicating bench:
 
 The residual is taken over the closed part (IVC..EVO) of the cycle, where the model's
 pressure depends on the parameters; weights are uniform in angle.
+
+Unpegged traces (a raw piezo channel: the sensor offset is unknown, tens of bar on the TU/e
+genset) are pegged first as a bench engineer would (:func:`polytropic_peg`, polytropic
+pegging after Randolph 1990, SAE 900170): the offset's start and box centre come from a
+p V^n = const fit of the measured compression stroke (``fit_pressure(...,
+offset_start="polytropic")``); :func:`pegging_plan` decides from the trace itself whether
+that is needed.
 """
 from __future__ import annotations
 
@@ -109,12 +116,145 @@ class PressureFit:
     model_pressure_pa: np.ndarray
     extra: dict = field(default_factory=dict)  # freed extra parameters (soc_deg_atdc, intake_pressure_pa, ...)
     model_result: object = None  # the cycle model's result at the fit (CycleResult: IMEP, peak, ...)
+    #: how the offset was started: {"method", "start_pa", "box_pa": [lo, hi]} (+ the polytropic
+    #: peg's exponent, window, rms for "polytropic")
+    offset_start: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         return {"form_factor": self.form_factor, "duration_deg": self.duration_deg, "cf_heat": self.cf_heat,
                 "offset_pa": self.offset_pa, "tdc_shift_deg": self.tdc_shift_deg, **self.extra,
                 "stderr": self.fit.stderrs, "residual_rms_pa": self.fit.residual_rms * 1e5,
-                "iterations": self.fit.iterations, "wall_time_s": self.fit.wall_time_s}
+                "iterations": self.fit.iterations, "wall_time_s": self.fit.wall_time_s,
+                "active_bounds": dict(self.fit.active_bounds), "offset_start": dict(self.offset_start)}
+
+
+#: polytropic pegging window [deg ATDC]: the compression stroke about 100..40 deg before TDC
+#: (Randolph 1990, SAE 900170), after intake valve closing and before combustion; clipped to
+#: IVC + 10 deg and to the start of combustion - 5 deg where those are later / earlier
+PEG_WINDOW_DEG = (-100.0, -40.0)
+#: the fitted exponent's range; on a bound of it the fit is not trusted and n is held at
+#: PEG_FALLBACK_EXPONENT (a motored/compression polytrope of a small SI engine, about 1.3)
+PEG_EXPONENT_BOUNDS = (1.0, 1.6)
+PEG_FALLBACK_EXPONENT = 1.3
+#: intake BDC window [deg ATDC] where the pegged trace is read as the in-cylinder intake
+#: pressure (the importer's --peg-pa window)
+BDC_WINDOW_DEG = (-185.0, -175.0)
+#: a trace counts as pegged when its polytropic offset is within this fraction of its pegged
+#: intake-BDC pressure. On the cycle model's own (pegged) traces the constant-n line puts the
+#: offset at -0.09 x the intake pressure (heat transfer and gamma(T) bend the compression
+#: away from one polytrope; 0.4 and 1.0 bar, 1500 and 3000 rpm, genset and M202 files):
+#: 0.25 leaves a factor 2.8 over that; a raw piezo channel is off by tens of bar (the genset:
+#: 21-29 bar against 0.4-0.8 bar at BDC)
+PEG_TOLERANCE = 0.25
+
+
+@dataclass(frozen=True)
+class PolytropicPeg:
+    """Result of :func:`polytropic_peg`: ``offset_pa`` (measured - true), the exponent n and
+    whether it was fitted, the line's rms misfit, the window used, and ``bdc_pressure_pa``:
+    the pegged trace (measured - offset) at intake BDC."""
+
+    offset_pa: float
+    exponent: float
+    exponent_fitted: bool
+    residual_rms_pa: float
+    points: int
+    window_deg: tuple[float, float]
+    bdc_pressure_pa: float
+
+    def to_json(self) -> dict:
+        return {"offset_pa": self.offset_pa, "exponent": self.exponent, "exponent_fitted": self.exponent_fitted,
+                "residual_rms_pa": self.residual_rms_pa, "points": self.points,
+                "window_deg_atdc": list(self.window_deg), "bdc_pressure_pa": self.bdc_pressure_pa}
+
+
+def _soc_nominal(cfg: EngineConfig, inputs: CycleInputs) -> float:
+    return inputs.soc_deg_atdc if inputs.soc_deg_atdc is not None else \
+        -inputs.ignition_deg_btdc + cfg.model.ignition_delay_deg
+
+
+def polytropic_peg(cfg: EngineConfig, trace: PressureTrace, *, tdc_shift_deg: float = 0.0,
+                   compression_ratio: float | None = None, exponent: float | None = None,
+                   soc_deg_atdc: float | None = None,
+                   window_deg: tuple[float, float] = PEG_WINDOW_DEG) -> PolytropicPeg:
+    """Polytropic pegging (Randolph 1990, SAE 900170) of a measured trace.
+
+    Fits p_meas = C V^-n + offset over the compression stroke (``window_deg``, clipped to
+    IVC + 10 deg and ``soc_deg_atdc`` - 5 deg; V at the true TDC: angle + ``tdc_shift_deg``, as
+    in :func:`fit_pressure`), separable in (C, offset) for each n
+    (:func:`monitor.realengine.calibration.polytropic_fit`). ``exponent`` None: n fitted in
+    :data:`PEG_EXPONENT_BOUNDS` (held at :data:`PEG_FALLBACK_EXPONENT` when the fit ends on a
+    bound of them); a number: n held there. Model-free: needs the geometry and the
+    compression ratio only (``compression_ratio``, default the engine file's). Raises
+    ValueError when the window holds fewer than 20 samples or shows no pressure rise.
+    """
+    from ..realengine.calibration import polytropic_fit  # the calibration module imports this one
+
+    ivc = cfg.valves.intake_close_deg - 720.0
+    w0 = max(float(window_deg[0]), ivc + 10.0)
+    w1 = float(window_deg[1]) if soc_deg_atdc is None else min(float(window_deg[1]), float(soc_deg_atdc) - 5.0)
+    if not w1 - w0 >= 10.0:
+        raise ValueError(f"no compression window for polytropic pegging: {w0:.1f}..{w1:.1f} deg ATDC "
+                         f"(IVC {ivc:.1f}, start of combustion {soc_deg_atdc})")
+    a = np.mod(trace.angle_atdc_deg, 720.0)
+    a = np.where(a >= 360.0, a - 720.0, a)
+    order = np.argsort(a, kind="stable")
+    a, p = a[order], trace.pressure_pa[order]
+    keep = np.concatenate([[True], np.diff(a) > 0])
+    a, p = a[keep], p[keep]
+    kw = dict(tdc_shift_deg=tdc_shift_deg, window_deg=(w0, w1), compression_ratio=compression_ratio)
+    fitted = exponent is None
+    if fitted:
+        pf = polytropic_fit(cfg, a, p, exponent_bounds=PEG_EXPONENT_BOUNDS, **kw)
+        lo, hi = PEG_EXPONENT_BOUNDS
+        if min(pf.exponent - lo, hi - pf.exponent) < 1e-3 * (hi - lo):
+            pf, fitted = polytropic_fit(cfg, a, p, exponent=PEG_FALLBACK_EXPONENT, **kw), False
+    else:
+        pf = polytropic_fit(cfg, a, p, exponent=float(exponent), **kw)
+    bdc = (a >= BDC_WINDOW_DEG[0]) & (a <= BDC_WINDOW_DEG[1])
+    p_bdc = float(np.mean(p[bdc]) - pf.offset_v) if bdc.any() else \
+        float(np.interp(-180.0, a, p, period=720.0) - pf.offset_v)
+    return PolytropicPeg(offset_pa=float(pf.offset_v), exponent=float(pf.exponent), exponent_fitted=fitted,
+                         residual_rms_pa=float(pf.residual_rms_v), points=int(pf.points), window_deg=(w0, w1),
+                         bdc_pressure_pa=p_bdc)
+
+
+def pegging_plan(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *, tdc_shift_deg: float = 0.0,
+                 intake_known: bool = True) -> tuple[CycleInputs, str, dict]:
+    """Decide how :func:`fit_pressure` starts the sensor offset: ``(inputs, offset_start, info)``.
+
+    How a recording's pressure is known to be unpegged: from the trace itself, not from an
+    import flag. A recording carries no record of how its pressure was conditioned (the
+    DAQ importer's ``--peg-pa`` is not written into it, and recordings from other indicating
+    systems say nothing either), while the compression stroke always tells: pegged, the
+    polytropic line of the compression (:func:`polytropic_peg`) has an offset near zero
+    (within :data:`PEG_TOLERANCE` x the pegged intake-BDC pressure); a raw piezo channel's
+    is tens of bar. Pegged (or the check impossible: too few compression samples):
+    ``"zero"``, as before. Unpegged: ``"polytropic"``, and when the recording does not
+    give the intake pressure (``intake_known`` False: the operating point has none, so the
+    cycle model would assume 1 bar), the model's intake pressure is the pegged trace's
+    level at intake BDC (pegging at BDC read the other way round: a throttled engine without
+    a manifold sensor; the genset runs 0.4-0.8 bar), clipped to what the cycle model accepts.
+    ``info``: the decision and the peg, for the output.
+    """
+    try:
+        peg = polytropic_peg(cfg, trace, tdc_shift_deg=tdc_shift_deg, compression_ratio=inputs.compression_ratio,
+                             soc_deg_atdc=_soc_nominal(cfg, inputs))
+    except ValueError as exc:
+        return inputs, "zero", {"pegged": None, "offset_start": "zero", "why": f"no polytropic check: {exc}"}
+    tol = PEG_TOLERANCE * peg.bdc_pressure_pa
+    pegged = bool(peg.bdc_pressure_pa > 0 and abs(peg.offset_pa) <= tol)
+    info = {"pegged": pegged, "offset_start": "zero" if pegged else "polytropic", "tolerance_pa": tol,
+            "polytropic": peg.to_json()}
+    if pegged:
+        return inputs, "zero", info
+    if not intake_known:
+        lo, hi = _EXTRA_LIMITS["intake_pressure_pa"]
+        pin = float(np.clip(peg.bdc_pressure_pa, lo, hi))
+        inputs = replace(inputs, intake_pressure_pa=pin)
+        info["intake_pressure_pa"] = pin
+        info["intake_pressure_from"] = "the pegged trace at intake BDC (the recording gives none)"
+    return inputs, "polytropic", info
 
 
 #: parameters ``fit_pressure`` can free beside the four of the reference method, with the
@@ -130,21 +270,27 @@ _EXTRA_LIMITS = {"intake_pressure_pa": (1.5e4, 3.9e5), "compression_ratio": (4.0
 def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *, tdc_shift_deg: float = 0.0,
                  options: ModelOptions | None = None, start: dict | None = None,
                  rel_bounds: dict | None = None, free: tuple[str, ...] = (),
-                 offset_start: str = "zero", offset_box_pa: float = 5e5) -> PressureFit:
+                 offset_start: str = "zero", offset_box_pa: float = 5e5,
+                 polytropic_exponent: float | None = None) -> PressureFit:
     """Wiebe m, duration, CF_alpha_w and sensor offset from a fired pressure trace.
 
     ``free``: further parameters from :data:`EXTRA_PRESSURE_PARAMS` (start of combustion
     [deg ATDC], box +-15 deg; intake pressure [Pa], box +-50 %; compression ratio, +-15 %), started at ``inputs``' values
     (SOC: ignition + delay when ``inputs.soc_deg_atdc`` is None). ``offset_start``: "zero"
-    (a pegged or nearly pegged trace) or "median" (an unpegged sensor: start at the median
-    difference between the measured and the start model's pressure); the offset's box is
-    +-``offset_box_pa`` around its start.
+    (a pegged or nearly pegged trace), "median" (an unpegged sensor: start at the median
+    difference between the measured and the start model's pressure) or "polytropic" (an
+    unpegged sensor, pegged as on a bench: the offset of a p V^n = const line through the
+    measured compression stroke, :func:`polytropic_peg` after Randolph 1990, SAE 900170;
+    model-free, so a wrong intake pressure or heat transfer in the start model does not
+    move it; ``polytropic_exponent`` holds n, None fits it); the offset's box is
+    +-``offset_box_pa`` around its start. :func:`pegging_plan` chooses between "zero" and
+    "polytropic" from the trace. The start and box are in the result's ``offset_start``.
     """
     bad = [f for f in free if f not in EXTRA_PRESSURE_PARAMS]
     if bad:
         raise ValueError(f"fit_pressure cannot free {bad}; choose from {sorted(EXTRA_PRESSURE_PARAMS)}")
-    if offset_start not in ("zero", "median"):
-        raise ValueError(f"offset_start must be 'zero' or 'median', got {offset_start!r}")
+    if offset_start not in ("zero", "median", "polytropic"):
+        raise ValueError(f"offset_start must be 'zero', 'median' or 'polytropic', got {offset_start!r}")
     model = CycleModel(cfg, options or ModelOptions(tol_rel=1e-7))
     m0, d0 = fired_start_values(cfg, inputs)
     start = dict(start or {})
@@ -158,6 +304,13 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
         p_start = model.run(replace(inputs, form_factor=start.get("form_factor", m0),
                                     duration_deg=start.get("duration_deg", d0), **at_start)).pressure_pa
         off0 = float(np.median(pm - model_pressure_at(p_start, a)))
+    start_info: dict = {"method": "given" if "offset_pa" in start else offset_start}
+    if offset_start == "polytropic" and "offset_pa" not in start:
+        cr = start.get("compression_ratio", inputs.compression_ratio)
+        peg = polytropic_peg(cfg, trace, tdc_shift_deg=tdc_shift_deg, compression_ratio=cr,
+                             exponent=polytropic_exponent, soc_deg_atdc=start.get("soc_deg_atdc", _soc_nominal(cfg, inputs)))
+        off0 = peg.offset_pa
+        start_info["polytropic"] = peg.to_json()
     names = ["form_factor", "duration_deg", "cf_heat", "offset_pa"]
     x0 = [start.get("form_factor", m0), start.get("duration_deg", d0), start.get("cf_heat", 1.0),
           start.get("offset_pa", off0)]
@@ -165,11 +318,11 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
     if not offset_box_pa > 0:
         raise ValueError(f"offset_box_pa must be > 0, got {offset_box_pa!r}")
     ob = float(offset_box_pa)
+    start_info |= {"start_pa": float(x0[3]), "box_pa": [float(x0[3] - ob), float(x0[3] + ob)]}
     lo = [x0[0] * (1 - rb["form_factor"]), x0[1] * (1 - rb["duration_deg"]), x0[2] * (1 - rb["cf_heat"]), x0[3] - ob]
     hi = [x0[0] * (1 + rb["form_factor"]), x0[1] * (1 + rb["duration_deg"]), x0[2] * (1 + rb["cf_heat"]), x0[3] + ob]
     scale = [x0[0], x0[1], x0[2], 1e4]
-    soc_nominal = inputs.soc_deg_atdc if inputs.soc_deg_atdc is not None else \
-        -inputs.ignition_deg_btdc + cfg.model.ignition_delay_deg
+    soc_nominal = _soc_nominal(cfg, inputs)
     nominal = {"soc_deg_atdc": soc_nominal, "intake_pressure_pa": inputs.intake_pressure_pa,
                "compression_ratio": inputs.compression_ratio or cfg.engine.compression_ratio}
     for f in free:
@@ -219,4 +372,4 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
     res = model.run(inputs_at(r.x))
     return PressureFit(form_factor=r.x[0], duration_deg=r.x[1], cf_heat=r.x[2], offset_pa=r.x[3],
                        tdc_shift_deg=tdc_shift_deg, fit=r, model_pressure_pa=res.pressure_pa, extra=extra,
-                       model_result=res)
+                       model_result=res, offset_start=start_info)

@@ -174,17 +174,23 @@ class PolytropicFit:
 
 def polytropic_fit(cfg: EngineConfig, angle_atdc_deg, pressure_v, *, tdc_shift_deg: float = 0.0,
                    window_deg: tuple[float, float] = (-100.0, -30.0),
-                   exponent_bounds: tuple[float, float] = (1.0, 1.6)) -> PolytropicFit:
+                   exponent_bounds: tuple[float, float] = (1.0, 1.6), exponent: float | None = None,
+                   compression_ratio: float | None = None) -> PolytropicFit:
     """Model-free offset of the compression stroke: p V^n = const (separable in (C', v_0) per n).
 
     ``tdc_shift_deg`` moves the volume to the true TDC (same sign convention as
-    :func:`fit_motored_gain`). Needs only the geometry and the compression ratio.
+    :func:`fit_motored_gain`). Needs only the geometry and the compression ratio
+    (``compression_ratio``; default the engine file's). ``exponent``: n held at this value
+    (then only (C', v_0) are fitted); None: n fitted inside ``exponent_bounds``. Works in the
+    unit of ``pressure_v`` (V or Pa: ``offset_v`` and ``residual_rms_v`` are in that unit).
     """
     a, v = _check_trace(angle_atdc_deg, pressure_v)
     m = (a >= window_deg[0]) & (a <= window_deg[1])
     if m.sum() < 20:
         raise CalibrationError(f"only {int(m.sum())} points in the compression window {window_deg}")
-    geom = Geometry.from_config(cfg)
+    if exponent is not None and not (math.isfinite(exponent) and exponent > 0):
+        raise CalibrationError(f"exponent must be a positive number, got {exponent!r}")
+    geom = Geometry.from_config(cfg, compression_ratio)
     vol = volume_array(np.radians(a[m] + tdc_shift_deg), geom)
     vm = v[m]
 
@@ -194,11 +200,15 @@ def polytropic_fit(cfg: EngineConfig, angle_atdc_deg, pressure_v, *, tdc_shift_d
         r = vm - x @ coef
         return coef, float(np.sqrt(np.mean(r * r)))
 
-    opt = minimize_scalar(lambda n: solve(n)[1], bounds=exponent_bounds, method="bounded", options={"xatol": 1e-5})
-    (c1, v0), rms = solve(float(opt.x))
+    if exponent is None:
+        n = float(minimize_scalar(lambda n: solve(n)[1], bounds=exponent_bounds, method="bounded",
+                                  options={"xatol": 1e-5}).x)
+    else:
+        n = float(exponent)
+    (c1, v0), rms = solve(n)
     if not c1 > 0:
         raise CalibrationError("the compression window shows no pressure rise")
-    return PolytropicFit(exponent=float(opt.x), offset_v=float(v0), residual_rms_v=rms, points=int(m.sum()))
+    return PolytropicFit(exponent=n, offset_v=float(v0), residual_rms_v=rms, points=int(m.sum()))
 
 
 def cycle_offsets_v(cfg: EngineConfig, fit: MotoredGainFit, angle_atdc_deg, cycles_v, *,
