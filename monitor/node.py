@@ -708,10 +708,12 @@ class Node:
             # the block in progress belongs to the phase it was measured in: closed with what
             # it has (a short block from MIN_BLOCK_CYCLES cycles, as monitor identify does),
             # so no block straddles the change
-            from .analysis import MIN_BLOCK_CYCLES
+            from .analysis import MIN_BLOCK_CYCLES, _min_cycles
 
             pending = self.chain.pending_cycles
-            blocks = self.chain.flush(MIN_BLOCK_CYCLES, int(op.log_time_ns or 0))
+            # a cranking phase from one complete cycle (MIN_CRANKING_BLOCK_CYCLES), as identify
+            least = _min_cycles(self.op, MIN_BLOCK_CYCLES) if self.op is not None else MIN_BLOCK_CYCLES
+            blocks = self.chain.flush(least, int(op.log_time_ns or 0))
             if pending and not blocks:
                 self.counts["cycles_dropped_at_changes"] += pending
             for blk in blocks:

@@ -432,3 +432,20 @@ def test_node_reports_a_counter_jump_as_an_event_when_it_happens(cfg, short_cran
     Node(cfg, sink=clean, options=NodeOptions(overflow="wait", diagnose_every_blocks=0, learn_wheel=False)).run(
         short_cranking_events)
     assert not [txt for k, txt, _ in clean.events if "signal chain:" in txt]
+
+
+def test_node_identifies_the_compression_ratio_from_three_cranking_cycles(cfg):
+    # the node closes a cranking phase from one complete cycle, as identify does (it needed 2)
+    from monitor.node import Node, NodeHooks, NodeOptions
+    from tests.test_node import CaptureSink
+
+    spec = standard_session(fired=[(3000.0, 1.0e5)], seconds=2.0, cranking_rpm=250.0, cranking_cycles=3)
+    events = list(run_session(cfg, spec, dict(WHEEL, compression_ratio_error=0.03), seed=12))
+    results = []
+    node = Node(cfg, sink=CaptureSink(), options=NodeOptions(overflow="wait", diagnose_every_blocks=0,
+                                                            learn_wheel=False),
+                hooks=NodeHooks(on_result=results.append))
+    node.run(events)
+    crank = [r for r in results if r.mode == "cranking" and r.status == "ok"]
+    assert crank, sorted((r.mode, r.status) for r in results)
+    assert crank[0].compression_ratio == pytest.approx(cfg.engine.compression_ratio * 1.03, rel=5e-3)
