@@ -488,15 +488,13 @@ class Identifier:
 
         t0 = time.perf_counter()
         cfg = item.cfg
-        if self.options.cranking_stderr_tol is None:
-            cf = fit_compression_ratio(cfg, item.omega_rad_s, inputs_for(item.op, fired=False),
-                                       per_cylinder=self.options.cranking_per_cylinder,
-                                       measurement=self._measurement(cfg, item.smoothing_lambda))
-        else:
-            cf = _fit_compression_ratio_stopped(cfg, item.omega_rad_s, inputs_for(item.op, fired=False),
-                                                self.options.cranking_per_cylinder,
-                                                self._measurement(cfg, item.smoothing_lambda),
-                                                self.options.cranking_stderr_tol)
+        # with the LM's standard-error stop (cranking_stderr_tol): without it the fit went on with
+        # steps of 1e-4 standard errors against the periodic model's own noise (foreign
+        # recordings: 61 residual evaluations instead of 9; the ratio moved 0.08 standard errors)
+        cf = fit_compression_ratio(cfg, item.omega_rad_s, inputs_for(item.op, fired=False),
+                                   per_cylinder=self.options.cranking_per_cylinder,
+                                   measurement=self._measurement(cfg, item.smoothing_lambda),
+                                   stderr_tol=self.options.cranking_stderr_tol)
         self.cranking_fits += 1
         self.memory.count("cranking_fits")
         self.memory.add_cranking(item.op_id, cf.compression_ratio, item.cycles_used)
@@ -786,39 +784,6 @@ class Identifier:
                            compression_ratio=float(cfg_id.engine.compression_ratio), iterations=0,
                            model_evaluations=n * o.refine_steps, warm_start=True,
                            fit_wall_time_s=time.perf_counter() - t0, warnings=notes)
-
-
-def _fit_compression_ratio_stopped(cfg: EngineConfig, omega_rad_s: np.ndarray, op: CycleInputs, per_cylinder: bool,
-                                   measurement, stderr_tol: float):
-    """:func:`monitor.identify.cranking.fit_compression_ratio` (same model, start, bounds,
-    finite differences and measurement operator) with the LM's standard-error stop
-    (``lm.fit(stderr_tol=...)``): it ends when the next step would move the compression
-    ratio by less than ``stderr_tol`` of its standard error. Without it the fit went on
-    with steps of 1e-4 standard errors against the periodic model's own noise (foreign
-    recordings: 61 residual evaluations instead of 9; the ratio moved 0.08 standard errors
-    in those steps, within their noise)."""
-    from .identify.cranking import CrankingFit, CrankingModel, cycle_mean_speed_rpm
-    from .identify.lm import fit
-
-    om = np.asarray(omega_rad_s, dtype=float)
-    op = replace(op, speed_rpm=cycle_mean_speed_rpm(om))
-    model = CrankingModel(cfg, op)
-    n = cfg.engine.cylinders
-    cr0 = cfg.engine.compression_ratio
-    x0 = np.full(n if per_cylinder else 1, cr0)
-
-    def residual(x):
-        return om - measurement(model.omega(x if per_cylinder else np.full(n, x[0])))
-
-    names = [f"compression_ratio_{i + 1}" for i in range(n)] if per_cylinder else ["compression_ratio"]
-    r = fit(residual, x0, x0 * 0.85, x0 * 1.15, names, diff_step=1e-4, count_model=lambda: model.runs,
-            stderr_tol=stderr_tol)
-    crs = list(map(float, r.x)) if per_cylinder else [float(r.x[0])] * n
-    sim = measurement(model.omega(crs))
-    res = om - sim
-    return CrankingFit(compression_ratio=float(np.mean(r.x)), compression_ratio_per_cylinder=crs,
-                       stderr=list(map(float, r.stderr)), fit=r, omega_sim_rad_s=sim,
-                       residual_rms_rad_s=float(np.sqrt(np.mean(res ** 2))))
 
 
 # ------------------------------------------------------------------------------------ worker thread

@@ -66,8 +66,12 @@ class CrankingModel:
 
 def fit_compression_ratio(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, *,
                           per_cylinder: bool = False, rel_bounds: float = 0.15, cf_heat: float = 1.0,
-                          friction_scales: dict | None = None, measurement=None) -> CrankingFit:
-    """Identify the compression ratio from an averaged cranking/motored cycle omega(phi)."""
+                          friction_scales: dict | None = None, measurement=None,
+                          stderr_tol: float | None = None) -> CrankingFit:
+    """Identify the compression ratio from an averaged cranking/motored cycle omega(phi).
+
+    ``stderr_tol``: stop when the next step would move the ratio by less than this fraction of
+    its standard error (``lm.fit(stderr_tol=...)``; None: the usual ftol/xtol rules only)."""
     om = np.asarray(omega_meas_rad_s, dtype=float)
     if om.shape != (720,) or not np.all(np.isfinite(om)) or np.any(om <= 0):
         raise ValueError("omega_meas_rad_s must be 720 finite positive samples (1 deg grid)")
@@ -86,7 +90,7 @@ def fit_compression_ratio(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: C
 
     names = [f"compression_ratio_{i + 1}" for i in range(n)] if per_cylinder else ["compression_ratio"]
     r = fit(residual, x0, x0 * (1 - rel_bounds), x0 * (1 + rel_bounds), names, diff_step=1e-4,
-            count_model=lambda: model.runs)
+            count_model=lambda: model.runs, stderr_tol=stderr_tol)
     crs = list(map(float, r.x)) if per_cylinder else [float(r.x[0])] * n
     sim = meas(model.omega(crs))
     res = om - sim
