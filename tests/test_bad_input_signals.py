@@ -39,6 +39,20 @@ def _wait_for(pred, proc, timeout_s=120.0):
     return False
 
 
+def _interrupt(proc, sig, ready) -> tuple[str, str]:
+    """Send ``sig`` once ``ready(proc)`` returned (the stderr text it read), then collect the
+    output (stdout, stderr); the process is killed if anything fails on the way."""
+    try:
+        pre = ready(proc)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=120)
+        return out, pre + err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129), (signal.SIGINT, 130)])
 def test_signal_during_headless_replay_finishes_the_log(tmp_path, sig, code):
     log = tmp_path / "log"
@@ -49,18 +63,14 @@ def test_signal_during_headless_replay_finishes_the_log(tmp_path, sig, code):
                              "--diagnose-every", "0"],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_default_signals)
-    try:
-        rows = log / "blocks.jsonl"
-        has_rows = _wait_for(lambda: rows.exists() and rows.stat().st_size > 0, proc)
-        if not has_rows:
-            out, err = proc.communicate(timeout=60)
-            pytest.fail(f"the replay logged no block before it ended (rc {proc.returncode}): {err[-2000:]}")
-        proc.send_signal(sig)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    rows = log / "blocks.jsonl"
+
+    def logged_a_block(p) -> str:
+        if not _wait_for(lambda: rows.exists() and rows.stat().st_size > 0, p):
+            _, err = p.communicate(timeout=60)
+            pytest.fail(f"the replay logged no block before it ended (rc {p.returncode}): {err[-2000:]}")
+        return ""
+    _, err = _interrupt(proc, sig, logged_a_block)
     assert proc.returncode == code, err[-2000:]
     assert "Traceback" not in err
     assert f"interrupted ({signal.Signals(sig).name})" in err
@@ -113,20 +123,15 @@ def test_live_interrupted_exits_like_every_command(tmp_path, sig, code):
                              "--mode", "fired", "--no-progress", "--headless", "--log", str(log)],
                             cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
-    try:
+    def listening(p) -> str:
         lines = []
-        for line in proc.stderr:  # blocks until the command prints or ends; no clock involved
+        for line in p.stderr:  # blocks until the command prints or ends; no clock involved
             lines.append(line)
             if "listening on virtual" in line:
                 break
-        assert proc.poll() is None, "".join(lines)
-        proc.send_signal(sig)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    err = "".join(lines) + err
+        assert p.poll() is None, "".join(lines)
+        return "".join(lines)
+    _, err = _interrupt(proc, sig, listening)
     assert proc.returncode == code, err[-2000:]
     assert "Traceback" not in err
     from replay.mcap_io import RecordingReader
