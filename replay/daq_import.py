@@ -63,6 +63,13 @@ MODES = ("auto", "fired", "motored")
 FIRING_THRESHOLD = 0.15  # firing indicator above this: fired (motored files: < 0.05)
 
 
+#: engine speeds an import may produce [rpm]: from a starter's cranking to a racing engine; a
+#: speed outside is a wrong sample rate (issue 19 item 10: --sample-rate-hz 1 wrote 0.029 rpm)
+PLAUSIBLE_SPEED_RPM = (20.0, 25_000.0)
+#: pressure gains a piezo chain may have [bar/V]: charge amplifiers are set to 1-1000 bar/V
+PLAUSIBLE_GAIN_BAR_PER_V = (1e-3, 1e4)
+
+
 class DaqImportError(ValueError):
     """A DAQ file or option that cannot be imported (what and why, with the file name).
     ``option``: the :class:`DaqOptions` field at fault (None for a file problem); ``why``:
@@ -116,6 +123,10 @@ class DaqOptions:
             bad("sample_rate_hz", f"must be > 0, got {self.sample_rate_hz!r}")
         if not (math.isfinite(self.pressure_gain_bar_per_v) and self.pressure_gain_bar_per_v > 0):
             bad("pressure_gain_bar_per_v", f"must be > 0, got {self.pressure_gain_bar_per_v!r}")
+        lo_g, hi_g = PLAUSIBLE_GAIN_BAR_PER_V
+        if not lo_g <= self.pressure_gain_bar_per_v <= hi_g:
+            bad("pressure_gain_bar_per_v", f"{self.pressure_gain_bar_per_v:g} bar/V is outside [{lo_g:g}, {hi_g:g}] "
+                                           f"(a charge amplifier's range): check the unit")
         if not math.isfinite(self.pressure_offset_v):
             bad("pressure_offset_v", "must be finite")
         if self.peg_pa is not None and not (math.isfinite(self.peg_pa) and self.peg_pa > 0):
@@ -385,6 +396,11 @@ def analyse_samples(wheel_v: np.ndarray, pressure_v: np.ndarray | None, cfg: Eng
     fs = o.sample_rate_hz
     speed = [(amap.knot_angle_deg[-1] - amap.knot_angle_deg[0]) / ((amap.knots[-1] - amap.knots[0]) / fs) / 6.0
              for amap in maps]
+    mean_rpm = float(np.average(speed, weights=[m.n_revolutions for m in maps]))
+    if not PLAUSIBLE_SPEED_RPM[0] <= mean_rpm <= PLAUSIBLE_SPEED_RPM[1]:
+        raise DaqImportError(f"{source}: the wheel turns at {mean_rpm:.4g} rpm with --sample-rate-hz {fs:g}, outside "
+                             f"[{PLAUSIBLE_SPEED_RPM[0]:g}, {PLAUSIBLE_SPEED_RPM[1]:g}] rpm (a cranking starter to a "
+                             f"racing engine): check --sample-rate-hz (or --time-column)")
     report = {
         "source": source,
         "samples": int(w.size),

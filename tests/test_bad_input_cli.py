@@ -324,3 +324,23 @@ def test_replay_without_a_result_exits_1(tmp_path, capsys, config):
     err = capsys.readouterr().err
     assert "no result" in err and "Traceback" not in err
     assert (tmp_path / "log" / "summary.json").exists()
+
+
+GENSET_RECORD = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "data" / "tue-genset" / "Group 14" / "E0" \
+    / "E0FullLoad" / "E0FULLOAD1.txt.gz"
+
+
+@pytest.mark.skipif(not GENSET_RECORD.exists(), reason="TU/e genset data not available")
+@pytest.mark.parametrize("args, words", [(["--time-column", "0", "--sample-rate-hz", "1"], "0.02921 rpm"),
+                                         (["--time-column", "0", "--sample-rate-hz", "1e12"], "rpm"),
+                                         (["--pressure-gain-bar-per-v", "1e300"], "charge amplifier")])
+def test_import_daq_refuses_implausible_rates_and_gains(tmp_path, capsys, args, words):
+    # issue 19 item 10: --sample-rate-hz 1 (or 1e12) wrote a recording at 0.029 (2.9e10) rpm
+    from monitor.cli import main
+
+    out = tmp_path / "x.mcap"
+    rc = main(["import-daq", str(GENSET_RECORD), "--out", str(out), "--wheel-column", "2", "--pressure-column", "3",
+               *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and words in err and "Traceback" not in err, err
+    assert not out.exists()

@@ -113,6 +113,7 @@ def test_fuzz_engine_toml_sizing_keys(tmp_path_factory, values):
     for path, v in values.items():
         t, k = path.split(".")
         tables.setdefault(t, {})[k] = v
+    tables.setdefault("engine", {})  # a file without an [engine] table is refused as such
     text = "".join(f"[{t}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in kv.items()) for t, kv in tables.items())
     f = tmp_path_factory.mktemp("fuzz") / "e.toml"
     f.write_text(text)
@@ -131,8 +132,18 @@ def test_cli_bad_engine_file_is_one_line_exit_2(tmp_path, capsys):
     from monitor.cli import main
 
     f = tmp_path / "e.toml"
-    f.write_text("[wheel]\nteeth = 100000000\n")
+    f.write_text("[engine]\n[wheel]\nteeth = 100000000\n")
     rc = main(["simulate", "--engine", str(f), "--speed-rpm", "3000"])
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and "wheel.teeth" in err and "4..720" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("text, words", [("", "the file is empty"), ("[wheel]\nteeth = 60\n", "tables found")])
+def test_an_engine_file_without_an_engine_table_is_refused(tmp_path, text, words):
+    # issue 19 item 10: an empty engine TOML silently became the reference engine
+    f = tmp_path / "e.toml"
+    f.write_text(text)
+    with pytest.raises(EngineConfigError, match="no \\[engine\\] table") as ei:
+        load_engine(f)
+    assert words in str(ei.value)

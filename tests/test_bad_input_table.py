@@ -395,7 +395,7 @@ def _cases() -> list[Case]:
 
     # --- engine files
     g = "engine file (simulate --engine F)"
-    for text, label, e in (("", "empty file", 0), ("[engine]\n", "only [engine]", 0),
+    for text, label, e in (("", "empty file", 2), ("[engine]\n", "only [engine]", 0),
                            ("[engine]\nbore_mm = -80\n", "bore_mm = -80", 2),
                            ("[engine]\ncompression_ratio = 1.0\n", "compression_ratio = 1", 2),
                            ("[engine]\ncompression_ratio = 'high'\n", "compression_ratio a string", 2),
@@ -405,11 +405,13 @@ def _cases() -> list[Case]:
                            ("[wheel]\nteeth = 60\nteeth = 36\n", "a duplicated key", 2),
                            ("[nonsense]\nx = 1\n", "an unknown section", 2),
                            ("[engine]\nnonsense = 1\n", "an unknown key", 2),
-                           ("[inertia]\nflywheel = 0\n", "inertia.flywheel = 0", 0),
+                           ("[wheel]\nteeth = 60\n", "no [engine] table", 2),
+                           ("[engine]\n[inertia]\nflywheel = 0\n", "inertia.flywheel = 0", 0),
                            ("[inertia]\nflywheel = -1\n", "inertia.flywheel = -1", 2),
                            ("[walls]\npiston_c = -300\n", "walls.piston_c = -300", 2),
                            ("\x00\x01\x02", "binary bytes", 2)):
-        # exit 0 here is an open problem (issue 19 item 10: silently the M202 defaults): not pinned by a test
+        # exit 0 here is an open problem (issue 19 item 10: only [engine] is the M202 defaults, a
+        # zero flywheel is accepted): not pinned by a test
         add(g, label, (lambda t: lambda w: ["simulate", "--speed-rpm", "3000", "--engine", str(_toml(t)(w))])(text),
             e, fast=e == 2)
     add(g, "a directory", lambda w: ["simulate", "--speed-rpm", "3000", "--engine", str(w)], 2, fast=True)
@@ -447,15 +449,15 @@ def _cases() -> list[Case]:
     add(g, "--sample-rate-hz 1 (issue item 10)", lambda w: ["import-daq", str(_daq_lazy(good)(w)), "--out",
                                                              str(w / "o.mcap"), "--sample-rate-hz", "1",
                                                              "--wheel-column", "2", "--pressure-column", "3",
-                                                             "--time-column", "0", "--engine", str(M202)], 0)
+                                                             "--time-column", "0", "--engine", str(M202)], 2)
     add(g, "--sample-rate-hz 1e12 (issue item 10)", lambda w: ["import-daq", str(_daq_lazy(good)(w)), "--out",
                                                                 str(w / "o.mcap"), "--sample-rate-hz", "1e12",
                                                                 "--wheel-column", "2", "--pressure-column", "3",
-                                                                "--time-column", "0", "--engine", str(M202)], 0)
+                                                                "--time-column", "0", "--engine", str(M202)], 2)
     add(g, "--wheel-column 9 of 3", lambda w: ["import-daq", str(_daq_lazy(good)(w)), "--out", str(w / "o.mcap"),
                                                "--sample-rate-hz", "100000", "--wheel-column", "9",
                                                "--pressure-column", "3", "--engine", str(M202)], 2)
-    add(g, "--pressure-gain-bar-per-v 1e300", daq(_daq_lazy(good), "--pressure-gain-bar-per-v", "1e300"), 0)
+    add(g, "--pressure-gain-bar-per-v 1e300", daq(_daq_lazy(good), "--pressure-gain-bar-per-v", "1e300"), 2)
 
     # --- batch
     g = "batch"

@@ -548,6 +548,12 @@ def load_engine(path: str | Path | None = None) -> EngineConfig:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise EngineConfigError(source, f"not valid TOML: {exc}") from exc
+    if path is not None and "engine" not in raw:
+        # an empty (or mistyped) file would silently become the reference engine
+        raise EngineConfigError(source, "no [engine] table: an engine file describes at least the engine "
+                                        "(cylinders, bore, stroke, conrod, compression ratio; docs: the shipped "
+                                        f"{DEFAULT_ENGINE_NAME})" + (f"; tables found: {sorted(raw)}" if raw else
+                                                                    "; the file is empty"))
     return engine_from_dict(raw, source=source)
 
 
