@@ -344,3 +344,19 @@ def test_import_daq_refuses_implausible_rates_and_gains(tmp_path, capsys, args, 
     err = capsys.readouterr().err
     assert rc == 2 and words in err and "Traceback" not in err, err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["diagnose", "REC", "--cycles-per-block", "0"], "argument --cycles-per-block: must be in 2..1000"),
+    (["sensitivity", "--speed-rpm", "nan"], "argument --speed-rpm: must be a finite number"),
+    (["sensitivity", "--plots", "/proc/crank-monitor-x"], "--plots /proc/crank-monitor-x: cannot be created"),
+    (["diagnose", "REC", "--plots", "/proc/crank-monitor-x"], "--plots /proc/crank-monitor-x: cannot be created"),
+])
+def test_messages_name_the_flag(capsys, argv, words):
+    # issue 19 item 11: these named SignalOptions.cycles_per_block, speed_rpm, or only [Errno 2]
+    from monitor.cli import main
+
+    rec = str(pathlib.Path(__file__).resolve().parents[1] / "recordings" / "m202_3000rpm_wot.mcap")
+    rc = main([rec if a == "REC" else a for a in argv])
+    err = capsys.readouterr().err
+    assert rc == 2 and words in err and "Traceback" not in err, err

@@ -10,7 +10,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording")
     p.add_argument("--json", action="store_true", help="one JSON object: findings and verdict")
     p.add_argument("--plots", metavar="DIR", help="residual before/after (angle domain and order spectrum)")
-    p.add_argument("--cycles-per-block", type=int, default=10)
+    from monitor.cli import number
+
+    p.add_argument("--cycles-per-block", type=number(2, 1000, integer=True), default=10, metavar="N",
+                   help="cycles averaged per block (10; the diagnosis needs two blocks)")
     p.add_argument("--wheel-mode", choices=("chain", "joint"), default="chain",
                    help="chain: wheel learned by the signal chain in the motored phase (default); "
                         "joint: wheel pattern identified with the model from motored + fired data")
@@ -30,6 +33,10 @@ def run(args: argparse.Namespace) -> int:
         parent = d if os.path.isdir(d) else os.path.dirname(d)
         if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
             raise ValueError(f"--plots {args.plots}: cannot be created or written ({parent} is not a writable directory)")
+        try:  # created now: a directory the system refuses (e.g. under /proc) fails here, named by its flag
+            os.makedirs(d, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"--plots {args.plots}: cannot be created ({exc.strerror or exc})") from None
     try:
         res = diagnose_recording(args.recording, cycles_per_block=args.cycles_per_block, plots_dir=args.plots,
                                  wheel_mode=args.wheel_mode)
