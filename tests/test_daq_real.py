@@ -175,8 +175,9 @@ def test_all_files_sweep(cfg):
 def test_one_short_record_identifies_through_the_cli(tmp_path, capsys):
     """Issue 16's first step: one 0.5 s E0 full-load record (11 cycles, less than a 20-cycle
     block) gives a per-cylinder result from pressure and from speed (before: no block, an
-    empty result with exit 0). The quality of the speed result is not asserted here: the
-    weak-tooth intervals are still in the product path's trace (see the README)."""
+    empty result with exit 0). The quality of the speed result is not asserted here (the
+    weak-tooth intervals are left out by the genset file's wheel.unreliable_intervals_* keys,
+    tests/test_genset_product.py and tests/test_signal_gap_intervals.py bound the residual)."""
     import json
 
     from monitor.cli import main

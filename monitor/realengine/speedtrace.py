@@ -4,7 +4,9 @@ Why not the signal chain's 1-deg reconstruction: on the genset the pulse after t
 weak and its edge comes 0.8..1.6 deg late (speed dependent), the last edge before the gap
 about 0.8 deg early. Those two intervals read 20..30 % off (measured: a +110 rad/s spike on
 a 306 rad/s trace), far above the combustion ripple, and a speed-dependent error cannot be
-learned at one speed and applied at another. Here the intervals touching the gap teeth are
+learned at one speed and applied at another (the product's chain leaves them out too, with the
+engine file's ``wheel.unreliable_intervals_after_gap`` / ``_before_gap``; the study keeps this
+operator for its pitch errors). Here the intervals touching the gap teeth are
 left out (what the signal offers is 55 regular intervals per revolution, 110 per cycle),
 each regular interval is corrected by the pitch error ``eps`` identified with the rotating
 inertia on motored coast-downs (true interval angle = pitch (1 + eps); see
