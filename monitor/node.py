@@ -562,6 +562,7 @@ class Node:
         self.sink_errors = 0
         self._sink_error_reported = False
         self.results_by_index: dict[int, str] = {}  # chain block index -> status (bounded by the session length)
+        self._after_loss: str | None = None  # lost data that may have held an operating point (reason)
         self._keep_index = True
         self.queue = BlockQueue(self.options.queue_blocks, self.options.overflow, self.options.max_merge_blocks,
                                 self.options.identify.speed_jump_rel)
@@ -651,6 +652,7 @@ class Node:
             self.counts[f"problems_{ev.severity}"] += 1
             kind = {"error": "error", "warning": "warning"}.get(ev.severity, "info")
             self.event(kind, str(ev), ev.log_time_ns)
+            self._mark_loss(ev)
         elif getattr(ev, "is_truth", False):
             # the node must never use truth: drop it (and say so once)
             if not self.counts["truth_ignored"]:
@@ -782,9 +784,57 @@ class Node:
             return "cranking"
         return self.options.default_mode
 
+    def _mark_loss(self, problem: Problem) -> None:
+        """Lost data that may have held an operating-point message
+        (``acquisition.events.loses_operating_points``): the block in progress is closed under the operating point
+        before the loss, and the first block after it is labelled from its data
+        (``monitor.signal.oplabel.infer_mode``), as ``monitor identify`` does."""
+        from .acquisition.events import loses_operating_points
+
+        if not loses_operating_points(problem) or self.chain is None or self.op is None:
+            return
+        from .analysis import MIN_BLOCK_CYCLES, _min_cycles
+
+        for blk in self.chain.flush(_min_cycles(self.op, MIN_BLOCK_CYCLES), int(problem.log_time_ns or 0)):
+            self._on_block(blk)
+        self._after_loss = f"{problem.kind}: {problem.message}"
+
+    def _infer_after_loss(self, blk: AveragedCycle) -> None:
+        """The operating point of the first block after lost data, from the block itself: the
+        same mode at about the same speed keeps the operating point before the loss; another
+        becomes a new one with the inferred mode and the measured speed only (flagged)."""
+        from .analysis import SAME_OPERATING_POINT_SPEED
+        from .signal.oplabel import infer_mode
+
+        why, self._after_loss = self._after_loss, None
+        inf = infer_mode([blk], self.cfg.engine.cylinders)
+        prev = self.op
+        t = self.clock.to_bench(blk.t_start_ns)
+        if inf.mode is None:
+            self.event("warning", f"operating_point_inferred: after lost data ({why}) the block's operating point "
+                       f"could not be told ({inf.reason}); the one before the loss is kept", t)
+            return
+        same = (inf.mode == prev.mode and prev.speed_rpm is not None
+                and abs(inf.speed_rpm - prev.speed_rpm) <= SAME_OPERATING_POINT_SPEED * prev.speed_rpm)
+        if same:
+            self.event("info", f"operating_point_inferred: after lost data ({why}) the data look like the "
+                       f"operating point before it ({inf.mode}, {inf.speed_rpm:.0f} rpm): kept", t)
+            return
+        op = OperatingPoint(mode=inf.mode, speed_rpm=round(float(inf.speed_rpm), 1), log_time_ns=int(t),
+                            extra={"inferred": True})
+        self.counts["operating_points_inferred"] += 1
+        self.op = op
+        self.op_id += 1
+        self.chain.set_operating_point(op)
+        self._stop_wheel_learning()
+        self.event("warning", f"operating_point_inferred: operating point {self.op_id} after lost data ({why}) "
+                   f"taken as {inf.mode} from the data ({inf.reason}); load, ignition and intake unknown", t)
+
     def _on_block(self, blk: AveragedCycle) -> None:
         now = time.perf_counter()
         self.counts["blocks"] += 1
+        if self._after_loss is not None and self.op is not None:
+            self._infer_after_loss(blk)
         mode = self._mode_for(blk)
         if self.op is None and self._last_mode is not None and mode != self._last_mode:
             self.op_id += 1  # no operating points from the source: a detected mode change starts a new one

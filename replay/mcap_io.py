@@ -49,7 +49,7 @@ from mcap.records import Channel, ChunkIndex, Header, Schema, Statistics
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from monitor.acquisition.events import Problem
+from monitor.acquisition.events import OPERATING_POINT_TOPIC, Problem, loses_operating_points
 from monitor.acquisition.frames import (
     CRANK_EDGE_DLC,
     CRANK_EDGE_ID,
@@ -1159,9 +1159,12 @@ def _span_text(start: int, end: int) -> str:
 
 
 def _loses_operating_points(p: Problem) -> bool:
-    """Whether a reader problem may have lost an operating-point message: an error not tied
-    to another topic (a corrupt chunk or record, a resync) or one on the operating-point topic."""
-    return p.severity == "error" and p.topic in (None, S.TOPIC_OPERATING_POINT) and p.kind not in ("profile",)
+    """Whether a reader problem may have lost an operating-point message
+    (:func:`monitor.acquisition.events.loses_operating_points`)."""
+    return loses_operating_points(p)
+
+
+assert S.TOPIC_OPERATING_POINT == OPERATING_POINT_TOPIC, "the operating-point topic is defined twice"
 
 
 def read_recording(path: str | os.PathLike, *, can_batch_edges: int = 256,

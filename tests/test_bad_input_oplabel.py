@@ -147,3 +147,22 @@ def test_blocks_of_different_phases_give_no_mode():
     assert inf.mode is None and inf.block_modes == ("motored", "fired")
     assert "different phases (fired 1, motored 1 blocks)" in inf.reason
     assert infer_mode(_blocks(180.0) + _blocks(175.0, seed=3), 4).mode == "motored"
+
+
+def test_the_node_infers_the_operating_point_after_a_lost_chunk(tmp_path):
+    # issue 19 item 2 in the streaming path: replay logged the 3000 rpm blocks after the loss
+    # of the fired operating-point message as motored
+    from monitor.node import Node, NodeHooks, NodeOptions
+    from replay.player import Player
+    from tests.test_node import CaptureSink
+
+    path = _damaged(tmp_path, 600000)
+    results, sink = [], CaptureSink()
+    node = Node(sink=sink, options=NodeOptions(overflow="wait", diagnose_every_blocks=0),
+                hooks=NodeHooks(on_result=results.append))
+    node.run(Player(path))
+    fast = [r for r in results if r.status == "ok" and r.mean_speed_rpm > 2500]
+    assert fast and all(r.mode == "fired" for r in fast), sorted({(r.mode, round(r.mean_speed_rpm)) for r in results})
+    warn = [txt for k, txt, _ in sink.events if k == "warning" and txt.startswith("operating_point_inferred")]
+    assert len(warn) == 1 and "taken as fired" in warn[0] and "corrupt_chunk" in warn[0], warn
+    assert any(r.mode == "fired" and r.cylinders for r in fast)

@@ -47,3 +47,14 @@ class Problem:
             where.append(f"offset={self.offset}")
         loc = f" [{', '.join(where)}]" if where else ""
         return f"{self.severity}: {self.kind}: {self.message}{loc}"
+
+
+#: the topic of operating-point messages (``replay.schemas.TOPIC_OPERATING_POINT``)
+OPERATING_POINT_TOPIC = "/bench/operating_point"
+
+
+def loses_operating_points(p: Problem) -> bool:
+    """Whether a source problem may have lost an operating-point message: an error not tied
+    to another topic (a corrupt chunk or record, a resync) or one on the operating-point
+    topic. The data after it then gets its operating point from the data."""
+    return p.severity == "error" and p.topic in (None, OPERATING_POINT_TOPIC) and p.kind not in ("profile",)
