@@ -20,23 +20,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from monitor.analysis import NothingIdentifiable
     from monitor.diagnose.run import diagnose_recording, public_json
 
-    import os
+    from monitor.commands import prepare_plots_dir
 
-    from monitor.analysis import NothingIdentifiable
-
-    if args.plots is not None:  # before the work: a diagnosis must not end on a bad plot path
-        d = os.path.abspath(args.plots)
-        if os.path.exists(d) and not os.path.isdir(d):
-            raise ValueError(f"--plots {args.plots}: exists and is not a directory")
-        parent = d if os.path.isdir(d) else os.path.dirname(d)
-        if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
-            raise ValueError(f"--plots {args.plots}: cannot be created or written ({parent} is not a writable directory)")
-        try:  # created now: a directory the system refuses (e.g. under /proc) fails here, named by its flag
-            os.makedirs(d, exist_ok=True)
-        except OSError as exc:
-            raise ValueError(f"--plots {args.plots}: cannot be created ({exc.strerror or exc})") from None
+    prepare_plots_dir(args.plots)  # before the work: a diagnosis must not end on a bad plot path
     try:
         res = diagnose_recording(args.recording, cycles_per_block=args.cycles_per_block, plots_dir=args.plots,
                                  wheel_mode=args.wheel_mode)

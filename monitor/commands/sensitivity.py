@@ -21,19 +21,9 @@ def run(args: argparse.Namespace) -> int:
     from monitor.engine.config import load_engine
     from monitor.sensitivity import plot_sensitivity, run_sensitivity
 
-    if args.plots is not None:  # before the work: the study must not end on a bad plot path
-        import os
+    from monitor.commands import prepare_plots_dir
 
-        d = os.path.abspath(args.plots)
-        if os.path.exists(d) and not os.path.isdir(d):
-            raise ValueError(f"--plots {args.plots}: exists and is not a directory")
-        parent = d if os.path.isdir(d) else os.path.dirname(d)
-        if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
-            raise ValueError(f"--plots {args.plots}: cannot be created or written ({parent} is not a writable directory)")
-        try:  # created now: a directory the system refuses (e.g. under /proc) fails here, named by its flag
-            os.makedirs(d, exist_ok=True)
-        except OSError as exc:
-            raise ValueError(f"--plots {args.plots}: cannot be created ({exc.strerror or exc})") from None
+    prepare_plots_dir(args.plots)  # before the work: the study must not end on a bad plot path
     res = run_sensitivity(load_engine(args.engine), speed_rpm=args.speed_rpm)
     if args.plots:
         res["plots"] = plot_sensitivity(res, args.plots)
