@@ -147,3 +147,21 @@ def test_an_engine_file_without_an_engine_table_is_refused(tmp_path, text, words
     with pytest.raises(EngineConfigError, match="no \\[engine\\] table") as ei:
         load_engine(f)
     assert words in str(ei.value)
+
+
+def test_an_engine_file_missing_geometry_keys_says_so(tmp_path, caplog):
+    # issue 19 item 10: missing engine keys were defaulted without a word
+    import logging
+
+    f = tmp_path / "e.toml"
+    f.write_text("[engine]\nbore_mm = 70.0\n")
+    with caplog.at_level(logging.WARNING, logger="monitor.engine.config"):
+        cfg = load_engine(f)
+    assert cfg.engine.bore_mm == 70.0
+    msg = " ".join(r.getMessage() for r in caplog.records)
+    assert "gives no cylinders, stroke_mm, conrod_mm, compression_ratio" in msg, msg
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="monitor.engine.config"):
+        for path in sorted(glob.glob(str(ROOT / "monitor/engine/data/*.toml"))):
+            load_engine(path)
+    assert not caplog.records, [r.getMessage() for r in caplog.records]  # the shipped files give them all

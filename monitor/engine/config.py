@@ -14,12 +14,15 @@ plausibility bounds (:data:`SIZING_BOUNDS`), checked before any other physics.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, get_args, get_origin
+
+log = logging.getLogger(__name__)
 
 DEFAULT_ENGINE_NAME = "m202.toml"
 
@@ -554,7 +557,17 @@ def load_engine(path: str | Path | None = None) -> EngineConfig:
                                         "(cylinders, bore, stroke, conrod, compression ratio; docs: the shipped "
                                         f"{DEFAULT_ENGINE_NAME})" + (f"; tables found: {sorted(raw)}" if raw else
                                                                     "; the file is empty"))
+    if path is not None:
+        # the geometry keys a file leaves out take the reference engine's values: said, not silent
+        missing = [k for k in ENGINE_GEOMETRY_KEYS if k not in raw["engine"]]
+        if missing:
+            log.warning("%s: [engine] gives no %s: the reference engine's (%s) values are used", source,
+                        ", ".join(missing), DEFAULT_ENGINE_NAME)
     return engine_from_dict(raw, source=source)
+
+
+#: the [engine] keys that fix the geometry and the compression: a file should give them all
+ENGINE_GEOMETRY_KEYS = ("cylinders", "bore_mm", "stroke_mm", "conrod_mm", "compression_ratio")
 
 
 def default_engine() -> EngineConfig:
