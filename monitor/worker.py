@@ -680,18 +680,6 @@ class Identifier:
         n = cfg_id.engine.cylinders
         limit = o.residual_growth * max(ref.residual_rms, float(item.noise_rad_s))
 
-        def refusal(x, rms) -> str | None:
-            if not np.all(np.isfinite(x)):
-                return "non-finite step"
-            rel = float((np.abs(x - ref.x) / np.maximum(np.abs(ref.x), 1e-12)).max())
-            if rel > o.trust_rel:
-                return f"step {100 * rel:.1f} % from the reference > trust region {100 * o.trust_rel:.0f} %"
-            if not (np.all(x > ref.lo) and np.all(x < ref.hi)):
-                return "step reaches a bound"
-            if rms > limit:
-                return f"predicted residual {rms:.2e} rad/s > {limit:.2e}"
-            return None
-
         bounded = o.reuse_active_bounds
 
         def step(r, xb):
@@ -711,23 +699,22 @@ class Identifier:
 
         active_ref = on_bounds(ref.x)
 
-        def refusal_bounded(x, rms) -> str | None:
+        def refusal(x, rms) -> str | None:
             if not np.all(np.isfinite(x)):
                 return "non-finite step"
             rel = float((np.abs(x - ref.x) / np.maximum(np.abs(ref.x), 1e-12)).max())
             if rel > o.trust_rel:
                 return f"step {100 * rel:.1f} % from the reference > trust region {100 * o.trust_rel:.0f} %"
-            if not np.array_equal(on_bounds(x), active_ref):
-                # the linearisation about the reference holds for its active set; where that
-                # changes, the full fit's answer was not a step's (foreign_01: 0.7 standard
-                # errors away, at a higher residual)
+            if not bounded and not (np.all(x > ref.lo) and np.all(x < ref.hi)):
+                return "step reaches a bound"
+            if bounded and not np.array_equal(on_bounds(x), active_ref):
+                # the box is kept by the step itself; the linearisation about the reference
+                # holds for its active set, where that changes the full fit's answer was not a
+                # step's (foreign_01: 0.7 standard errors away, at a higher residual)
                 return "the step changes which parameters are on their bounds"
             if rms > limit:
                 return f"predicted residual {rms:.2e} rad/s > {limit:.2e}"
             return None
-
-        if bounded:
-            refusal = refusal_bounded  # noqa: F811 - the box is kept by the step itself
 
         # Gauss-Newton step from the reference point (linear model about x_ref)
         r0 = om - crank(ref.pressures)
