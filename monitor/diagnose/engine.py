@@ -578,9 +578,9 @@ class Diagnoser:
                 f.accepted = f.score > ACCEPT_SCORE
         accepted = [f for f in findings if f.accepted]
         verdict = accepted[0].cause if accepted else "none"
-        alternatives = [{"cause": f.cause, "score": f.score,
-                         "held_out_chi2_behind": (accepted[0].score - f.score) * 2 * self.df}
-                        for f in accepted[1:] if (accepted[0].score - f.score) * 2 * self.df < ALTERNATIVE_CHI2]
+        behind = [(f, (accepted[0].score - f.score) * 2 * self.df) for f in accepted[1:]]
+        alternatives = [{"cause": f.cause, "score": f.score, "held_out_chi2_behind": chi2}
+                        for f, chi2 in behind if chi2 < ALTERNATIVE_CHI2]
         return {"findings": [f.to_json() for f in findings], "verdict": verdict,
                 "verdict_alternatives": alternatives,
                 "verdict_alternatives_text": (
@@ -786,13 +786,8 @@ class Diagnoser:
     def _model_imep_pa(self, p: dict) -> np.ndarray | None:
         """Net IMEP per cylinder of the cycle model at a finding's parameters (None when it
         has no m and duration)."""
-        from ..engine.geometry import Geometry, volume_array
-
         cfg = self.d.cfg
         cr = float(p.get("compression_ratio", cfg.engine.compression_ratio))
-        geom = Geometry.from_config(cfg, cr)
-        v = volume_array(np.radians(np.arange(720.0)), geom)
-        dv = np.roll(v, -1) - v
         out = []
         for k in range(1, cfg.engine.cylinders + 1):
             m, dur = p.get(f"form_factor_{k}", p.get("form_factor")), p.get(f"duration_deg_{k}", p.get("duration_deg"))
@@ -801,7 +796,7 @@ class Diagnoser:
             eta = p.get("combustion_efficiency")
             pr = self.model.pressure(float(m), float(dur), float(p.get("cf_heat", 1.0)), cr,
                                      None if eta is None else float(eta))
-            out.append(float(np.sum(0.5 * (pr + np.roll(pr, -1)) * dv)) / geom.displacement_m3)
+            out.append(self._cycle_imep_pa(pr, cr))
         return np.asarray(out)
 
     def _pressure_evidence(self, findings: list[Finding], params_before: dict, base_params: Params) -> dict:

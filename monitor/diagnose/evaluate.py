@@ -22,15 +22,15 @@ CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cyl
           "tooth_pitch", "runout", "load_ripple", "heat_transfer")
 USUAL = {"jitter_ns": 10.0, "tooth_error_deg": 0.01, "runout": 1e-4, "cov_form_factor": 0.03}
 OPERATING_POINTS = ((3000.0, 1.0), (2500.0, 0.8), (3500.0, 1.0))
-#: a check against what the thresholds were set on: other imperfections (twice the jitter,
-#: 5 % COV of m plus 3 % of duration and 0.5 deg of start, a worse but still good wheel)
-#: at operating points the default set never uses (``--variant other``)
 #: recordings like those from elsewhere (issue 15; what ``monitor bench`` writes by default):
 #: no motored phase, 6 cranking cycles (about 3 s at 250 rpm), a production wheel (0.03 deg
 #: rms pitch, 0.04 deg run-out), 8 s fired; ``production_pressure``: with the cylinder
 #: pressure channel (every cylinder, every cycle)
 PRODUCTION = {"jitter_ns": 10.0, "tooth_error_deg": 0.03, "runout": 7e-4, "cov_form_factor": 0.03}
 PRODUCTION_SESSION = {"motored": False, "cranking_cycles": 6, "fired_seconds": 8.0}
+#: ``other``: a check against what the thresholds were set on: other imperfections (twice the
+#: jitter, 5 % COV of m plus 3 % of duration and 0.5 deg of start, a worse but still good
+#: wheel) at operating points the default set never uses (``--variant other``)
 VARIANTS = {
     "default": (USUAL, OPERATING_POINTS),
     "other": ({"jitter_ns": 20.0, "tooth_error_deg": 0.012, "runout": 1.5e-4, "cov_form_factor": 0.05,

@@ -313,8 +313,7 @@ def pressure_imep_targets(cfg: EngineConfig, cycles, tdc_sigma_deg: float = PRES
     for k, rows in sorted(per.items()):
         w = np.array([r[0] for r in rows])
         d = np.array([r[1] for r in rows])
-        med = float(np.median(w))
-        ok = w >= PRESSURE_MISFIRE_SHARE * med if med > 0 else np.ones(w.size, bool)
+        ok = _burning(w)
         if not np.any(ok):
             continue
         mean = float(np.mean(w[ok]))
@@ -326,14 +325,21 @@ def pressure_imep_targets(cfg: EngineConfig, cycles, tdc_sigma_deg: float = PRES
     return out
 
 
+def _burning(imep_pa: np.ndarray) -> np.ndarray:
+    """Mask of the cycles that burned: net IMEP at least ``PRESSURE_MISFIRE_SHARE`` of the
+    cylinder's median (all of them when the median is not positive)."""
+    v = np.asarray(imep_pa, dtype=float)
+    med = float(np.median(v))
+    return v >= PRESSURE_MISFIRE_SHARE * med if med > 0 else np.ones(v.size, bool)
+
+
 def pressure_channel_summary(imep_pa: dict[int, np.ndarray]) -> dict:
     """Per cylinder: mean net IMEP of the cycles that burned, their COV, the misfiring cycles
     (net IMEP below ``PRESSURE_MISFIRE_SHARE`` of the cylinder's median), and the spread of
     the cylinders' means."""
     cyl = {}
     for k, v in imep_pa.items():
-        med = float(np.median(v))
-        fired = v[v >= PRESSURE_MISFIRE_SHARE * med] if med > 0 else v
+        fired = v[_burning(v)]
         cyl[k] = {"imep_bar": float(np.mean(fired)) / 1e5, "cov": float(np.std(fired) / abs(np.mean(fired)))
                   if fired.size > 1 and np.mean(fired) != 0 else float("nan"),
                   "cycles": int(v.size), "misfiring_cycles": int(v.size - fired.size)}
