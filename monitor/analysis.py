@@ -77,20 +77,17 @@ class Segment:
         return block_average(self.blocks)
 
 
-#: consecutive phases of one operating point (several DAQ records of one load point, each
-#: with its own operating-point message and a sync loss between them) are one phase when
-#: their mean speeds differ by less than this fraction and everything else is equal
-MERGE_SPEED_REL = 0.05
-
-
 def _same_point(a: OperatingPoint, b: OperatingPoint) -> bool:
+    """Consecutive phases of one operating point (several DAQ records of one load point, each
+    with its own operating-point message and a sync loss between them): the same mode and
+    inputs, mean speeds within ``SAME_OPERATING_POINT_SPEED``."""
     if a.mode != b.mode or a.speed_rpm is None or b.speed_rpm is None:
         return False
     keys = ("load_torque_nm", "ignition_deg_btdc", "lambda_", "intake_pressure_pa", "intake_temperature_k",
             "coolant_temperature_k")
     if any(getattr(a, k, None) != getattr(b, k, None) for k in keys):
         return False
-    return abs(a.speed_rpm - b.speed_rpm) <= MERGE_SPEED_REL * max(a.speed_rpm, b.speed_rpm)
+    return abs(a.speed_rpm - b.speed_rpm) <= SAME_OPERATING_POINT_SPEED * max(a.speed_rpm, b.speed_rpm)
 
 
 def merge_same_operating_points(segs: list[Segment]) -> list[Segment]:
@@ -353,14 +350,25 @@ def _label_after_loss(cfg: EngineConfig, seg: Segment) -> None:
     the segment is used as no phase."""
     inf = infer_mode(seg.blocks, cfg.engine.cylinders)
     seg.inferred = inf
-    prev = seg.op
+    op = operating_point_after_loss(seg.op, inf, seg.t_start_ns)
+    if op is not None:
+        seg.op = op
+
+
+def operating_point_after_loss(prev: OperatingPoint, inf: ModeInference, log_time_ns: int) -> OperatingPoint | None:
+    """The operating point of data after lost data, from what its blocks look like: None to
+    keep ``prev`` (the mode undecided, or the same mode at a speed within
+    ``SAME_OPERATING_POINT_SPEED``), otherwise a new one with the inferred mode and the
+    measured speed only (load, ignition and intake unknown), marked ``inferred``. Used by
+    ``segment_events`` (offline) and the node (streaming)."""
     if inf.mode is None:
-        return
+        return None
     same = (inf.mode == prev.mode and prev.speed_rpm is not None
             and abs(inf.speed_rpm - prev.speed_rpm) <= SAME_OPERATING_POINT_SPEED * prev.speed_rpm)
-    if not same:
-        seg.op = OperatingPoint(mode=inf.mode, speed_rpm=round(inf.speed_rpm, 1), log_time_ns=seg.t_start_ns,
-                                extra={"inferred": True})
+    if same:
+        return None
+    return OperatingPoint(mode=inf.mode, speed_rpm=round(float(inf.speed_rpm), 1), log_time_ns=int(log_time_ns),
+                          extra={"inferred": True})
 
 
 def operating_point_findings(segs: list[Segment], cfg: EngineConfig | None = None) -> list[str]:

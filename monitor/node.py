@@ -803,25 +803,21 @@ class Node:
         """The operating point of the first block after lost data, from the block itself: the
         same mode at about the same speed keeps the operating point before the loss; another
         becomes a new one with the inferred mode and the measured speed only (flagged)."""
-        from .analysis import SAME_OPERATING_POINT_SPEED
+        from .analysis import operating_point_after_loss
         from .signal.oplabel import infer_mode
 
         why, self._after_loss = self._after_loss, None
         inf = infer_mode([blk], self.cfg.engine.cylinders)
-        prev = self.op
         t = self.clock.to_bench(blk.t_start_ns)
-        if inf.mode is None:
-            self.event("warning", f"operating_point_inferred: after lost data ({why}) the block's operating point "
-                       f"could not be told ({inf.reason}); the one before the loss is kept", t)
+        op = operating_point_after_loss(self.op, inf, t)
+        if op is None:
+            if inf.mode is None:
+                self.event("warning", f"operating_point_inferred: after lost data ({why}) the block's operating "
+                           f"point could not be told ({inf.reason}); the one before the loss is kept", t)
+            else:
+                self.event("info", f"operating_point_inferred: after lost data ({why}) the data look like the "
+                           f"operating point before it ({inf.mode}, {inf.speed_rpm:.0f} rpm): kept", t)
             return
-        same = (inf.mode == prev.mode and prev.speed_rpm is not None
-                and abs(inf.speed_rpm - prev.speed_rpm) <= SAME_OPERATING_POINT_SPEED * prev.speed_rpm)
-        if same:
-            self.event("info", f"operating_point_inferred: after lost data ({why}) the data look like the "
-                       f"operating point before it ({inf.mode}, {inf.speed_rpm:.0f} rpm): kept", t)
-            return
-        op = OperatingPoint(mode=inf.mode, speed_rpm=round(float(inf.speed_rpm), 1), log_time_ns=int(t),
-                            extra={"inferred": True})
         self.counts["operating_points_inferred"] += 1
         self.op = op
         self.op_id += 1

@@ -49,7 +49,7 @@ from mcap.records import Channel, ChunkIndex, Header, Schema, Statistics
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from monitor.acquisition.events import OPERATING_POINT_TOPIC, Problem, loses_operating_points
+from monitor.acquisition.events import Problem, loses_operating_points
 from monitor.acquisition.frames import (
     CRANK_EDGE_DLC,
     CRANK_EDGE_ID,
@@ -1158,15 +1158,6 @@ def _span_text(start: int, end: int) -> str:
     return f" (log time {start / 1e9:.3f}..{end / 1e9:.3f} s by the chunk header)"
 
 
-def _loses_operating_points(p: Problem) -> bool:
-    """Whether a reader problem may have lost an operating-point message
-    (:func:`monitor.acquisition.events.loses_operating_points`)."""
-    return loses_operating_points(p)
-
-
-assert S.TOPIC_OPERATING_POINT == OPERATING_POINT_TOPIC, "the operating-point topic is defined twice"
-
-
 def read_recording(path: str | os.PathLike, *, can_batch_edges: int = 256,
                    can_batch_span_ns: int | None = 100_000_000) -> Recording:
     """Read a whole recording (see the module docstring for what it survives)."""
@@ -1185,7 +1176,7 @@ def read_recording(path: str | os.PathLike, *, can_batch_edges: int = 256,
             # where messages were lost, an operating-point change may have been among them: a
             # marker in the event stream tells the analysis to infer the operating point of
             # the data after it (monitor.analysis.segment_events)
-            if _loses_operating_points(ev):
+            if loses_operating_points(ev):
                 events.append(DataLoss(f"{ev.kind}: {ev.message}", ev.log_time_ns))
             continue
         elif isinstance(ev, TruthMessage):

@@ -166,3 +166,12 @@ def test_the_node_infers_the_operating_point_after_a_lost_chunk(tmp_path):
     warn = [txt for k, txt, _ in sink.events if k == "warning" and txt.startswith("operating_point_inferred")]
     assert len(warn) == 1 and "taken as fired" in warn[0] and "corrupt_chunk" in warn[0], warn
     assert any(r.mode == "fired" and r.cylinders for r in fast)
+
+
+def test_the_operating_point_topic_is_one_name():
+    # the rule for losses that may hold an operating point (monitor.acquisition.events) names
+    # the topic the recording contract uses for it
+    from monitor.acquisition.events import OPERATING_POINT_TOPIC
+    from replay import schemas
+
+    assert schemas.TOPIC_OPERATING_POINT == OPERATING_POINT_TOPIC
