@@ -98,7 +98,8 @@ def test_ignored_sighup_stays_ignored():
 
 
 def test_sigterm_in_process_becomes_an_interrupt_once():
-    from monitor.cli import Interrupted, interrupt_exit_code, shutdown_signals
+    from monitor.cli import Interrupted, shutdown_signals
+    from monitor.commands import interrupt_exit_code
 
     before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(Interrupted) as ei:
@@ -154,3 +155,64 @@ def test_live_without_a_result_exits_1(tmp_path, capsys):
     assert rc == 1, err
     assert "monitor live: no result: no block was identified (0 blocks from the signal chain, 0 edges received)" in err
     assert (tmp_path / "log" / "summary.json").exists()
+
+
+def test_sigkill_during_headless_replay_leaves_whole_json_lines(tmp_path):
+    """SIGKILL cannot be handled: no summary, but every row already in ``blocks.jsonl`` is a
+    whole JSON line (rows are written line by line and flushed), so nothing accepted is lost."""
+    log = tmp_path / "log"
+    cli = "import sys; from monitor.cli import main; sys.exit(main())"
+    proc = subprocess.Popen([sys.executable, "-c", cli, "replay", str(RECORDING), "--realtime", "--speed", "0.5",
+                             "--cycles-per-block", "2", "--headless", "--log", str(log), "--no-progress",
+                             "--diagnose-every", "0"],
+                            cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
+    rows = log / "blocks.jsonl"
+
+    def logged_two_blocks(p) -> str:
+        if not _wait_for(lambda: rows.exists() and rows.read_bytes().count(b"\n") >= 2, p):
+            _, err = p.communicate(timeout=60)
+            pytest.fail(f"the replay logged fewer than 2 blocks before it ended (rc {p.returncode}): {err[-2000:]}")
+        return ""
+    _interrupt(proc, signal.SIGKILL, logged_two_blocks)
+    assert proc.returncode == -signal.SIGKILL
+    text = rows.read_text()
+    assert text.endswith("\n"), "the last row is whole"
+    parsed = [json.loads(line) for line in text.splitlines()]
+    assert len(parsed) >= 2
+    assert not (log / "summary.json").exists()
+
+
+def test_batch_interrupted_then_resumed_analyses_only_the_rest(tmp_path):
+    """``monitor batch`` stopped by SIGINT after its first recording: exit 130, the finished
+    record kept; the same command again analyses only the recordings left (the first is up
+    to date), and its table has every recording once."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("a", "b", "c"):
+        (src / f"{name}.mcap").write_bytes(RECORDING.read_bytes())
+    out = tmp_path / "out"
+    cli = "import sys; from monitor.cli import main; sys.exit(main())"
+    args = [sys.executable, "-c", cli, "batch", str(src), "--out", str(out), "--scheduler", "sequential",
+            "--no-diagnose", "--no-plots", "--no-progress"]
+    proc = subprocess.Popen(args, cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals)
+    records = out / "records"
+
+    def one_record(p) -> str:
+        if not _wait_for(lambda: records.is_dir() and len(list(records.glob("*.json"))) >= 1, p, timeout_s=300):
+            _, err = p.communicate(timeout=60)
+            pytest.fail(f"the batch wrote no record before it ended (rc {p.returncode}): {err[-2000:]}")
+        return ""
+    _, err = _interrupt(proc, signal.SIGINT, one_record)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err
+    done = sorted(p.name for p in records.glob("*.json"))
+    assert 1 <= len(done) < 3, done
+    for p in records.glob("*.json"):
+        json.loads(p.read_text())
+    again = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert f"{len(done)} up to date" in again.stdout, again.stdout
+    assert f"{3 - len(done)} analysed" in again.stdout, again.stdout
+    assert len(list(records.glob("*.json"))) == 3

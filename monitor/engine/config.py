@@ -387,7 +387,8 @@ SIZING_BOUNDS: dict[str, tuple[float, float, str]] = {
     "valves.exhaust_per_cylinder": (1, 6, "a cylinder head holds at most a few valves"),
     "wheel.teeth": (4, 720, "per-tooth arrays and work; a crank wheel has at most one tooth per half degree"),
     "sensor.timer_hz": (1.0e3, 1.0e12, "below 1 kHz a tooth is not resolved; no edge timer runs above 1 THz"),
-    "sensor.timer_bits": (8, 64, "edge timers are 8..64-bit counters"),
+    "sensor.timer_bits": (8, 62, "edge timers are 8..64-bit counters; ticks are unwrapped in signed 64-bit "
+                          "integers, which leaves 62 bits with headroom for the difference of two readings"),
     "friction.ring_count": (1, 10, "work per ring and step; a piston carries a few rings"),
     "friction.main_bearings": (1, 25, "work per bearing; at most one more main bearing than cylinders"),
 }

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..engine.config import EngineConfig
+from ..engine.config import SIZING_BOUNDS, EngineConfig
 from . import kernels as K
 from .errors import EdgeInputError, SignalConfigError, SignalError
 from .smoothing import periodic_smoothing_spline, periodic_spline
@@ -260,8 +260,9 @@ class SignalChain:
             raise SignalConfigError(f"options must be SignalOptions, got {type(self.options).__name__}")
         self.layout = WheelLayout.from_config(cfg)
         bits = int(cfg.sensor.timer_bits)
-        if not 8 <= bits <= 62:
-            raise SignalConfigError(f"sensor.timer_bits = {bits}: the chain supports 8..62 bit timers")
+        low, high, why = SIZING_BOUNDS["sensor.timer_bits"]
+        if not low <= bits <= high:
+            raise SignalConfigError(f"sensor.timer_bits = {bits}: must be {low:g}..{high:g} ({why})")
         nt = self.layout.n_teeth
         o = self.options
         self.timer_hz = float(cfg.sensor.timer_hz)
