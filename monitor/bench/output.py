@@ -1,7 +1,7 @@
 """Where bench events go: an MCAP recording (``crank-monitor/1``) or a live python-can bus.
 
 :func:`write_recording` puts every event of :func:`monitor.bench.runner.run_session` on its
-topic of /work/shared/RECORDING.md through :class:`replay.mcap_io.RecordingWriter`: edges on
+topic of docs/recording-format.md through :class:`replay.mcap_io.RecordingWriter`: edges on
 ``/crank/edges`` (or, with ``can_frames=True``, as ``CrankEdge`` frames on ``/can/frames``),
 operating points, pressure cycles and ``/truth/...``.
 
