@@ -21,7 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", default=None, metavar="local|sequential|tcp://HOST:PORT",
                    help="'local' (a cluster on 127.0.0.1, default unless DASK_SCHEDULER_ADDRESS is set), "
                         "'sequential' (this process, no Dask) or the address of a running Dask scheduler")
-    from monitor.cli import number
+    from monitor.commands import number
 
     p.add_argument("--workers", type=number(1, 4096, integer=True), default=None, metavar="N",
                    help="local: number of worker processes (default: CPU count); remote: wait for N workers")

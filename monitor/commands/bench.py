@@ -42,7 +42,7 @@ MAX_FIRED_POINTS = 100
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from monitor.cli import number
+    from monitor.commands import number
 
     rpm = number(*SPEED_RANGE, unit="rpm", reason="the speed range of the bench's cycle model")
     rpm_or_off = number(*SPEED_RANGE, unit="rpm", also=(0.0,), reason="the speed range of the bench's cycle model; "
@@ -121,7 +121,7 @@ def check_args(args: argparse.Namespace) -> None:
                          f"+ --motored-seconds + cranking and ramps); at most {MAX_SESSION_S:g} s keeps one bench "
                          "run's memory bounded")
     if args.out:
-        from monitor.cli import check_output_file
+        from monitor.commands import check_output_file
 
         check_output_file(args.out, "--out", overwrite=bool(getattr(args, "overwrite", False)))
 

@@ -10,7 +10,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording")
     p.add_argument("--json", action="store_true", help="one JSON object: findings and verdict")
     p.add_argument("--plots", metavar="DIR", help="residual before/after (angle domain and order spectrum)")
-    from monitor.cli import number
+    from monitor.commands import number
 
     p.add_argument("--cycles-per-block", type=number(2, 1000, integer=True), default=10, metavar="N",
                    help="cycles averaged per block (10; the diagnosis needs two blocks)")

@@ -26,7 +26,7 @@ FLAGS = {"wheel_column": "--wheel-column", "pressure_column": "--pressure-column
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from monitor.cli import number
+    from monitor.commands import number
 
     p.add_argument("files", nargs="+", metavar="FILE", help="DAQ text tables (.gz read transparently)")
     p.add_argument("--out", required=True, metavar="FILE.mcap", help="recording to write")
@@ -86,7 +86,7 @@ def _options(args: argparse.Namespace, gain: float):
 def run(args: argparse.Namespace) -> int:
     from importlib import resources
 
-    from monitor.cli import check_output_file
+    from monitor.commands import check_output_file
     from monitor.engine.config import load_engine
     from replay.daq_import import DEFAULT_GAIN_BAR_PER_V, import_daq
 

@@ -34,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--engine", metavar="FILE.toml", default=None, help="engine description (default: the reference engine)")
     p.add_argument("--record", metavar="FILE.mcap", default=None, help="record the received frames")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --record file (refused otherwise)")
-    from monitor.cli import number
+    from monitor.commands import number
 
     secs = number(0.0, 1e7, low_open=True, unit="s")
     p.add_argument("--duration", type=secs, default=None, metavar="S", help="stop after S seconds")
@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_engine(args.engine)
     if args.record:
-        from monitor.cli import check_output_file
+        from monitor.commands import check_output_file
 
         check_output_file(args.record, "--record", overwrite=bool(args.overwrite), overwrite_flag="--overwrite")
     op = operating_point_from_args(args)
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         rec.close()  # first: the recording is complete even if closing the node is interrupted
         print(f"monitor live: recorded {rec.frames} frames to {args.record}"
               + (f" (stopped early: {rec.error})" if rec.error else ""), file=sys.stderr)
-    from monitor.cli import interrupt_exit_code, interrupt_name
+    from monitor.commands import interrupt_exit_code, interrupt_name
 
     summary = node.close(drain=not interrupted, summary_extra={
         "interface": args.interface, "channel": str(args.channel), "interrupted": bool(interrupted),

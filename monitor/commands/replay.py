@@ -74,7 +74,7 @@ def build_sink(args: argparse.Namespace):
         raise ValueError("--headless needs --log DIR (where the headless log goes)")
     if args.headless and (args.viewer or args.save or args.connect):
         raise ValueError("--headless excludes --viewer, --save and --connect")
-    from monitor.cli import check_output_file
+    from monitor.commands import check_output_file
 
     if args.save:
         check_output_file(args.save, "--save")  # before the work: a bad path fails now, not at the end
@@ -219,7 +219,7 @@ class ProgressBar:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", help="MCAP recording (profile crank-monitor/1)")
     p.add_argument("--realtime", action="store_true", help="pace the replay at bench time")
-    from monitor.cli import number
+    from monitor.commands import number
 
     p.add_argument("--speed", type=number(0.0, 1e6, low_open=True), default=1.0, metavar="X",
                    help="with --realtime: X times real time")
@@ -266,7 +266,7 @@ def run(args: argparse.Namespace) -> int:
         node.close(drain=False)
         raise
     bar.close()
-    from monitor.cli import interrupt_exit_code, interrupt_name
+    from monitor.commands import interrupt_exit_code, interrupt_name
 
     extra = {"recording": str(args.recording), "interrupted": interrupted is not None}
     if interrupted is not None:

@@ -10,7 +10,7 @@ import numpy as np
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--engine")
-    from monitor.cli import number
+    from monitor.commands import number
 
     p.add_argument("--speed-rpm", type=number(500, 10000, unit="rpm", reason="the fired reference point"), default=3000.0)
     p.add_argument("--json", action="store_true")

@@ -29,7 +29,7 @@ def step_deg(text: str) -> float:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from monitor.cli import number
+    from monitor.commands import number
 
     p.add_argument("--engine", help="engine TOML (default: the shipped DMB M202PB13)")
     p.add_argument("--speed-rpm", type=number(50.0, 10000.0, unit="rpm", reason="the cycle model's speed range"),
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from monitor.simulation import simulate_engine
 
     if args.plot:
-        from monitor.cli import check_output_file
+        from monitor.commands import check_output_file
 
         check_output_file(args.plot, "--plot")  # before the work, not after it
     cfg = load_engine(args.engine)
