@@ -378,11 +378,11 @@ class CamLobe:
     half_width_deg: float  # half the event duration [crank deg]
     lift_max_m: float
     base_radius_m: float
-    flank_accel_m: float = 0.0  # A [m/rad^2 of cam]
-    nose_decel_m: float = 0.0  # B
-    _t: np.ndarray = field(default=None, repr=False, compare=False)
-    _lift: np.ndarray = field(default=None, repr=False, compare=False)
-    _dlift: np.ndarray = field(default=None, repr=False, compare=False)
+    flank_accel_m: float  # A [m/rad^2 of cam]
+    nose_decel_m: float  # B
+    _t: np.ndarray = field(repr=False, compare=False)  # the lift tables of design()
+    _lift: np.ndarray = field(repr=False, compare=False)
+    _dlift: np.ndarray = field(repr=False, compare=False)
 
     @classmethod
     def design(cls, center_deg: float, half_width_deg: float, lift_max_m: float, base_radius_m: float,

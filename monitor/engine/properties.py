@@ -390,11 +390,11 @@ def table_error(tables: GasTables, fuel, *, n: int = 400, seed: int = 0,
     ts = rng.uniform(t_lo, t_hi, n)
     ps = np.exp(rng.uniform(math.log(p_lo), math.log(p_hi), n))
     got = np.array([burned_props(tables.meta, tables.burned, t, p) for t, p in zip(ts, ps)])
-    ref = []
+    rows = []
     for t, p in zip(ts, ps):
         st = equilibrate(fu, tables.lambda_, t, p)
-        ref.append((st.u_j_kg, st.r_j_kgk, st.du_dt_j_kgk, st.du_dp_j_kgpa, st.dr_dt_j_kgk2, st.dr_dp_j_kgkpa))
-    ref = np.array(ref)
+        rows.append((st.u_j_kg, st.r_j_kgk, st.du_dt_j_kgk, st.du_dp_j_kgpa, st.dr_dt_j_kgk2, st.dr_dp_j_kgkpa))
+    ref = np.array(rows)
     fx = fresh_charge(fu, tables.lambda_)
     px = complete_combustion_products(fu, tables.lambda_)
     fr = max(abs(fresh_props(tables.meta, tables.fresh, t)[0] - mixture_properties(fx, t).u_j_kg) for t in ts[:50])
