@@ -30,7 +30,37 @@ WIEBE_A_DEFAULT = 6.908
 
 @njit(cache=True, nogil=True)
 def wiebe_mfb(theta_deg: float, soc_deg: float, duration_deg: float, form_factor: float, wiebe_a: float) -> float:
-    """Mass fraction burned at crank angle ``theta_deg`` (same reference as ``soc_deg``)."""
+    """Mass fraction burned at crank angle ``theta_deg`` (same reference as ``soc_deg``).
+
+    x_b = 1 - exp(-a y^(m+1)), y = (theta - theta_SOC) / duration, 0 before SOC and frozen at
+    y = 1.
+
+    Parameters
+    ----------
+    theta_deg : float
+        Crank angle, in degrees.
+    soc_deg : float
+        Start of combustion, in crank-angle degrees (same reference as ``theta_deg``).
+    duration_deg : float
+        Combustion duration from start to end, in crank-angle degrees.
+    form_factor : float
+        Wiebe form factor m (dimensionless).
+    wiebe_a : float
+        Wiebe efficiency parameter a (dimensionless); 6.908 gives 99.9 % burned at the end
+        of the duration.
+
+    Returns
+    -------
+    float
+        Mass fraction burned x_b in [0, 1 - exp(-a)] (dimensionless).
+
+    References
+    ----------
+    .. [1] I. I. Wiebe (Vibe), 1962, the Wiebe burn law, as given in Heywood 1988, ch. 9.
+    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P (the Wiebe law as used there).
+    """
     if theta_deg <= soc_deg:
         return 0.0
     y = (theta_deg - soc_deg) / duration_deg
@@ -42,7 +72,36 @@ def wiebe_mfb(theta_deg: float, soc_deg: float, duration_deg: float, form_factor
 @njit(cache=True, nogil=True)
 def wiebe_rate_per_deg(theta_deg: float, soc_deg: float, duration_deg: float, form_factor: float,
                        wiebe_a: float) -> float:
-    """d x_b / d theta [1/deg]; zero before SOC and after SOC + duration."""
+    """d x_b / d theta [1/deg]; zero before SOC and after SOC + duration.
+
+    dx_b/dtheta = a (m + 1) / duration y^m exp(-a y^(m+1)).
+
+    Parameters
+    ----------
+    theta_deg : float
+        Crank angle, in degrees.
+    soc_deg : float
+        Start of combustion, in crank-angle degrees (same reference as ``theta_deg``).
+    duration_deg : float
+        Combustion duration from start to end, in crank-angle degrees.
+    form_factor : float
+        Wiebe form factor m (dimensionless).
+    wiebe_a : float
+        Wiebe efficiency parameter a (dimensionless); 6.908 gives 99.9 % burned at the end
+        of the duration.
+
+    Returns
+    -------
+    float
+        Burn rate, in fraction of the charge per crank-angle degree.
+
+    References
+    ----------
+    .. [1] I. I. Wiebe (Vibe), 1962, the Wiebe burn law, as given in Heywood 1988, ch. 9.
+    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P (the Wiebe law as used there).
+    """
     if theta_deg <= soc_deg:
         return 0.0
     y = (theta_deg - soc_deg) / duration_deg
@@ -54,13 +113,76 @@ def wiebe_rate_per_deg(theta_deg: float, soc_deg: float, duration_deg: float, fo
 
 def wiebe_mfb_array(theta_deg: np.ndarray, soc_deg: float, duration_deg: float, form_factor: float,
                     wiebe_a: float = WIEBE_A_DEFAULT) -> np.ndarray:
+    """Mass fraction burned of the Wiebe law on an array of crank angles.
+
+    Parameters
+    ----------
+    theta_deg : numpy.ndarray
+        Crank angles, in degrees (same reference as ``soc_deg``).
+    soc_deg : float
+        Start of combustion, in crank-angle degrees (same reference as ``theta_deg``).
+    duration_deg : float
+        Combustion duration from start to end, in crank-angle degrees.
+    form_factor : float
+        Wiebe form factor m (dimensionless).
+    wiebe_a : float, optional
+        Wiebe efficiency parameter a, default 6.908 (dimensionless); 6.908 gives 99.9 % burned at the end
+        of the duration.
+
+    Returns
+    -------
+    numpy.ndarray
+        x_b = 1 - exp(-a y^(m+1)) with y clipped to [0, 1], same shape as ``theta_deg``
+        (dimensionless).
+
+    References
+    ----------
+    .. [1] I. I. Wiebe (Vibe), 1962, the Wiebe burn law, as given in Heywood 1988, ch. 9.
+    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P (the Wiebe law as used there).
+    """
     y = np.clip((np.asarray(theta_deg, dtype=float) - soc_deg) / duration_deg, 0.0, 1.0)
     return 1.0 - np.exp(-wiebe_a * y ** (form_factor + 1.0))
 
 
 def burn_angle_deg(fraction: float, soc_deg: float, duration_deg: float, form_factor: float,
                    wiebe_a: float = WIEBE_A_DEFAULT) -> float:
-    """Crank angle at which the Wiebe function reaches ``fraction`` (e.g. 0.5 -> MFB50)."""
+    """Crank angle at which the Wiebe function reaches ``fraction`` (e.g. 0.5 -> MFB50).
+
+    theta_X = theta_SOC + duration (-ln(1 - X) / a)^(1/(m+1)).
+
+    Parameters
+    ----------
+    fraction : float
+        Mass fraction burned X, in (0, 1 - exp(-a)) (dimensionless).
+    soc_deg : float
+        Start of combustion, in crank-angle degrees (same reference as ``theta_deg``).
+    duration_deg : float
+        Combustion duration from start to end, in crank-angle degrees.
+    form_factor : float
+        Wiebe form factor m (dimensionless).
+    wiebe_a : float, optional
+        Wiebe efficiency parameter a (dimensionless); 6.908 gives 99.9 % burned at the end
+        of the duration.
+
+    Returns
+    -------
+    float
+        Crank angle of X burned, in degrees (reference of ``soc_deg``).
+
+    Raises
+    ------
+    ValueError
+        If ``fraction`` is outside the range the Wiebe function reaches.
+
+    References
+    ----------
+    .. [1] I. I. Wiebe (Vibe), 1962, the Wiebe burn law, as given in Heywood 1988, ch. 9.
+    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P (the Wiebe law as used there).
+    """
     if not 0.0 < fraction < 1.0 - math.exp(-wiebe_a):
         raise ValueError(f"fraction must be in (0, {1 - math.exp(-wiebe_a):.4f}), got {fraction}")
     return soc_deg + duration_deg * (-math.log(1.0 - fraction) / wiebe_a) ** (1.0 / (form_factor + 1.0))
@@ -68,7 +190,49 @@ def burn_angle_deg(fraction: float, soc_deg: float, duration_deg: float, form_fa
 
 def bonatesta_form_factor(mean_piston_speed_m_s: float, ignition_deg_btdc: float, residual_fraction: float,
                           residual_coeff: float = 1.28) -> float:
-    """Wiebe form factor start value (paper eq. 11 with the corrected residual term, see module doc)."""
+    """Wiebe form factor start value (paper eq. 11 with the corrected residual term, see module doc).
+
+    m = 3.46 c_m^-0.225 (1 + sqrt(theta_ign))^0.35 (1 - k_RG x_RG) - 1.
+
+    Parameters
+    ----------
+    mean_piston_speed_m_s : float
+        Mean piston speed c_m, in metres per second (> 0).
+    ignition_deg_btdc : float
+        Ignition advance, in crank-angle degrees before TDC (>= 0).
+    residual_fraction : float
+        Residual-gas mass fraction x_RG, in [0, 0.5) (dimensionless).
+    residual_coeff : float, optional
+        Coefficient k_RG of the residual term (dimensionless), default 1.28.
+
+    Returns
+    -------
+    float
+        Wiebe form factor m (dimensionless).
+
+    Raises
+    ------
+    ValueError
+        For a non-positive piston speed, a negative advance or a residual fraction out of
+        range.
+
+    Notes
+    -----
+    [U] The original text of the correlation was not found. The paper prints k_RG = 128,
+    which gives m < -17 for any realistic residual fraction; 1.28 with x_RG as a fraction
+    (equivalently 0.0128 with x_RG in per cent) gives m of about 2 to 3.6 and is the most
+    plausible reading, not confirmed. Reading c_m as the mean piston speed (not the
+    compression ratio) is an inference from the paper's notation. Validity range unknown.
+
+    References
+    ----------
+    .. [1] F. Bonatesta, B. Waters, P. J. Shayler, "Burn angles and form factors for Wiebe
+           function fits to mass fraction burned curves of a spark ignition engine with
+           variable valve timing", Int. J. Engine Research 11(2), 2010, pp. 177-186.
+    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P, eq. 11.
+    """
     if mean_piston_speed_m_s <= 0:
         raise ValueError(f"mean piston speed must be > 0 m/s, got {mean_piston_speed_m_s}")
     if ignition_deg_btdc < 0:
@@ -80,7 +244,32 @@ def bonatesta_form_factor(mean_piston_speed_m_s: float, ignition_deg_btdc: float
 
 
 def laminar_speed_ratio(lambda_: float) -> float:
-    """S_L(lambda) / S_L(lambda = 1), Metghalchi-Keck iso-octane fit (Heywood eq. 9.52)."""
+    """S_L(lambda) / S_L(lambda = 1), Metghalchi-Keck iso-octane fit (Heywood eq. 9.52).
+
+    S_L = B_m + B_phi (phi - phi_m)^2 with B_m = 26.32 cm/s, B_phi = -84.72 cm/s,
+    phi_m = 1.13 and phi = 1 / lambda; below 1 cm/s (outside the fit's flammability range)
+    S_L is held at 1 cm/s.
+
+    Parameters
+    ----------
+    lambda_ : float
+        Air-fuel equivalence ratio lambda, in [0.5, 2.0] (dimensionless).
+
+    Returns
+    -------
+    float
+        Ratio of the laminar burning velocities (dimensionless).
+
+    Raises
+    ------
+    ValueError
+        If ``lambda_`` is outside [0.5, 2.0].
+
+    References
+    ----------
+    .. [1] M. Metghalchi, J. C. Keck, laminar burning velocity fit, as given in Heywood 1988,
+           eq. 9.52 and table 9.3.
+    """
     if not 0.5 <= lambda_ <= 2.0:
         raise ValueError(f"lambda must be in [0.5, 2.0], got {lambda_}")
     b_m, b_phi, phi_m = 26.32, -84.72, 1.13
@@ -95,7 +284,48 @@ def laminar_speed_ratio(lambda_: float) -> float:
 
 
 def lindstrom_duration_deg(speed_rpm: float, form_factor: float, lambda_: float = 1.0) -> float:
-    """Combustion duration start value [deg] (paper eq. 12 with our lean/rich correction)."""
+    """Combustion duration start value [deg] (paper eq. 12 with our lean/rich correction).
+
+    duration = 23.7529 (3.51e-4 n + 5.71 - m) / sqrt(S_L(lambda) / S_L(1)).
+
+    Parameters
+    ----------
+    speed_rpm : float
+        Engine speed n, in revolutions per minute (> 0).
+    form_factor : float
+        Wiebe form factor m (dimensionless), e.g. from :func:`bonatesta_form_factor`.
+    lambda_ : float, optional
+        Air-fuel equivalence ratio (dimensionless), default 1.
+
+    Returns
+    -------
+    float
+        Combustion duration, in crank-angle degrees.
+
+    Raises
+    ------
+    ValueError
+        For a non-positive speed or when the correlation gives 5 deg or less.
+
+    Notes
+    -----
+    [U] The original paper was not found, so the coefficients (as printed in the method
+    paper) are unconfirmed; they give 60-150 deg, plausible for 0 to 99.9 % burned. The
+    lean/rich factor is derived here: the duration scales with (S_L(1)/S_L(lambda))^0.5
+    (turbulent flame speed taken proportional to S_L^0.5, an assumption) with the
+    Metghalchi-Keck fit.
+
+    References
+    ----------
+    .. [1] F. Lindström, H.-E. Ångström, G. Kalghatgi, C. E. Möller, "An Empirical SI
+           Combustion Model Using Laminar Burning Velocity Correlations", SAE 2005-01-2106,
+           2005.
+    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P, eq. 12.
+    .. [3] M. Metghalchi, J. C. Keck, laminar burning velocity fit, as given in Heywood 1988,
+           eq. 9.52 and table 9.3.
+    """
     if speed_rpm <= 0:
         raise ValueError(f"speed must be > 0 rpm, got {speed_rpm}")
     base = 23.7529 * (3.51e-4 * speed_rpm + 5.71 - form_factor)

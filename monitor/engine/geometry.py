@@ -451,7 +451,7 @@ def wall_areas_m2(phi_rad: float, bore: float, r: float, l: float, v_c: float, a
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 and ch. 12 (in-cylinder heat-transfer areas).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 and 12 (heat-transfer areas).
     """
     h = chamber_height_m(phi_rad, r, l, v_c, a_p)
     return a_p, math.pi * bore * h, a_p
