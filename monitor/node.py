@@ -120,7 +120,8 @@ class NodeOptions:
     current fired operating point has this many new steady blocks, on its latest
     ``diagnose_max_blocks`` blocks (plus the session's latest cranking and motored phase);
     None or 0: off. It runs in a low-priority thread of its own; one due while the previous
-    one still runs is skipped and counted.
+    one still runs is skipped and counted. ``reorder_blocks``: most chain blocks whose results
+    wait to reach the sinks in block order (:class:`BlockOrder`).
     """
 
     cycles_per_block: int = 20
@@ -141,6 +142,7 @@ class NodeOptions:
     drain_timeout_s: float | None = None
     diagnose_every_blocks: int | None = 6
     diagnose_max_blocks: int = 12
+    reorder_blocks: int = 32
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
@@ -185,6 +187,8 @@ class NodeOptions:
             bad("diagnose_every_blocks", f"must be None or an integer >= 0, got {self.diagnose_every_blocks!r}")
         if not is_int(self.diagnose_max_blocks) or self.diagnose_max_blocks < 2:
             bad("diagnose_max_blocks", f"must be an integer >= 2 (halves A/B), got {self.diagnose_max_blocks!r}")
+        if not is_int(self.reorder_blocks) or self.reorder_blocks < 1:
+            bad("reorder_blocks", f"must be an integer >= 1, got {self.reorder_blocks!r}")
 
     @property
     def diagnosis_on(self) -> bool:
@@ -206,7 +210,8 @@ class NodeHooks:
     ``on_model_eval()``: worker thread, before every model evaluation inside a fit (raise
     to inject a failure, :class:`~monitor.worker.WorkerKilled` to kill the worker).
     ``before_identify(item)``: worker thread, before each item is identified.
-    ``on_result(result)``: worker thread, every result delivered (after the sinks).
+    ``on_result(result)``: every result, in block order (after the sinks; in the worker or
+    the acquisition thread, whichever completed the order).
     ``on_diagnosis(result)``: diagnosis thread, every :class:`~monitor.results.DiagnosisResult`
     delivered (after the sinks).
     """
@@ -326,6 +331,67 @@ class BlockQueue:
                 if poll is not None:
                     self._unlocked(poll)
             return True
+
+
+class BlockOrder:
+    """Hands block results to ``emit`` in chain-block order, whichever thread completes them.
+
+    Skips are published by the acquisition thread at once, fits by the worker when done: in
+    completion order a skipped block would overtake the fit of an earlier one. ``expect``
+    (acquisition thread, every chain block) reserves a slot, ``put`` fills it; results leave
+    from the oldest slot on as soon as it is filled. At most ``capacity`` slots: when full,
+    ``wait=True`` (``overflow="wait"``) makes the acquisition wait for the worker (``poll``:
+    its supervisor); otherwise the oldest unfilled slot is given up and its result, when it
+    comes, is emitted at once (``out_of_order``). :meth:`flush` emits what is held (end).
+    """
+
+    def __init__(self, capacity: int, wait: bool, emit: Callable[[BlockResult], object]):
+        self.capacity, self.wait, self._emit = int(capacity), bool(wait), emit
+        self._slots: collections.deque[list] = collections.deque()  # [block_index, result | None], oldest first
+        self._cond = threading.Condition()
+        self._emitting = threading.Lock()  # one thread emits at a time, so the order holds
+        self.out_of_order = 0
+
+    def expect(self, index: int, poll: Callable[[], object] | None = None) -> None:
+        with self._cond:
+            while self.wait and len(self._slots) >= self.capacity:
+                self._cond.wait(0.05)
+                if poll is not None:
+                    self._cond.release()
+                    try:
+                        poll()
+                    finally:
+                        self._cond.acquire()
+            self._slots.append([int(index), None])
+        self._release(keep=None if self.wait else self.capacity)
+
+    def put(self, res: BlockResult) -> None:
+        with self._cond:
+            slot = next((s for s in self._slots if s[0] == res.block_index and s[1] is None), None)
+            if slot is not None:
+                slot[1] = res
+            else:
+                self.out_of_order += 1
+        if slot is None:
+            with self._emitting:
+                self._emit(res)
+        self._release()
+
+    def flush(self) -> None:
+        self._release(keep=0)
+
+    def _release(self, keep: int | None = None) -> None:
+        """Emit the filled slots from the oldest on; give up unfilled ones beyond ``keep`` left."""
+        with self._emitting:
+            while True:
+                with self._cond:
+                    if not self._slots or (self._slots[0][1] is None
+                                           and (keep is None or len(self._slots) <= keep)):
+                        return
+                    res = self._slots.popleft()[1]
+                    self._cond.notify_all()
+                if res is not None:
+                    self._emit(res)
 
 
 # ------------------------------------------------------------------------------------ helpers
@@ -568,6 +634,7 @@ class Node:
                                 self.options.identify.speed_jump_rel)
         self.worker = Worker(self.queue.get, self._deliver, self._make_identifier,
                              before_identify=self.hooks.before_identify)
+        self._order = BlockOrder(self.options.reorder_blocks, self.options.overflow == "wait", self._emit)
         self._opened = False
         self._closed = False
         self._abandoned: list[WorkItem] = []
@@ -872,6 +939,7 @@ class Node:
             self._uncorrected_warned = self.op_id
             self.event("warning", "fired blocks without tooth-pitch / run-out correction (no wheel estimate learned "
                        "or loaded): their fits include the wheel errors", item.t_end_ns)
+        self._order.expect(item.block_index, poll=self.worker.check)  # from here on a result is published
         if self.options.max_speed_spread_rel is not None and not self._steady(blk):
             rpm = np.asarray(blk.cycle_speed_rpm, dtype=float)
             self._skip(item, f"not steady: the mean speed trends by more than "
@@ -1117,6 +1185,10 @@ class Node:
     def _publish(self, res: BlockResult, item: WorkItem, index: int | None = None) -> None:
         if index is not None:
             res.block_index = int(index)
+        self._order.put(res)
+
+    def _emit(self, res: BlockResult) -> None:
+        """A result in block order (:class:`BlockOrder`): counted, to the sinks, to the hook."""
         with self._lock:
             self.summary_table.add(res)
             self.counts[f"results_{res.status}"] += 1
@@ -1188,6 +1260,7 @@ class Node:
                     self._abandoned.append(item)
                     self._skip(item, "session ended while this block was being identified", "skipped_shutdown")
                 break
+        self._order.flush()
         self._diag_close(self.options.drain_timeout_s if drain else abort_wait_s)
         self._closed = True
         summary = self.summary()
@@ -1221,7 +1294,7 @@ class Node:
             "engine": self.cfg.engine.name if self.cfg else None,
             "blocks": c["blocks"], "results": results, "blocks_accounted": accounted,
             "blocks_unaccounted": c["blocks"] - accounted,
-            "duplicate_results": c["duplicate_results"],
+            "duplicate_results": c["duplicate_results"], "results_out_of_order": self._order.out_of_order,
             "merge_operations": self.queue.merges, "skipped_overflow": c["skipped_overflow"],
             "cycles_dropped_at_changes": c["cycles_dropped_at_changes"], "skipped_unsteady": c["skipped_unsteady"],
             "skipped_shutdown": c["skipped_shutdown"],
