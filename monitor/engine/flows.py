@@ -74,7 +74,8 @@ def orifice_mass_flow_kg_s(area_m2: float, p_up_pa: float, t_up_k: float, p_down
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, appendix C.
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, appendix C.
     """
     if area_m2 <= 0.0 or p_up_pa <= p_down_pa:
         return 0.0
@@ -151,7 +152,8 @@ def valve_effective_area_m2(lift_m: float, diameter_m: float, cd_max: float, n_v
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, app. C and ch. 6 (curtain area).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, app. C and ch. 6 (curtain area).
     """
     if lift_m <= 0.0:
         return 0.0
@@ -174,6 +176,7 @@ def choked_pressure_ratio(gamma: float) -> float:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, appendix C.
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, appendix C.
     """
     return (2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0))

@@ -92,7 +92,8 @@ class Geometry:
 
         References
         ----------
-        .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (mean piston speed).
+        .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+               1988, ch. 2 (mean piston speed).
         """
         return 2.0 * self.stroke_m * speed_rpm / 60.0
 
@@ -133,7 +134,8 @@ def piston_position_m(phi_rad: float, r: float, l: float) -> float:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -170,7 +172,8 @@ def piston_velocity_factor_m(phi_rad: float, r: float, l: float) -> float:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -208,7 +211,8 @@ def piston_accel_factor_m(phi_rad: float, r: float, l: float) -> float:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -239,7 +243,8 @@ def conrod_angle_rad(phi_rad: float, r: float, l: float) -> float:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -274,7 +279,8 @@ def conrod_angle_d1(phi_rad: float, r: float, l: float) -> float:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -311,7 +317,8 @@ def conrod_angle_d2(phi_rad: float, r: float, l: float) -> float:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -345,7 +352,8 @@ def volume_m3(phi_rad: float, r: float, l: float, v_c: float, a_p: float) -> flo
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -376,7 +384,8 @@ def dvolume_dphi_m3(phi_rad: float, r: float, l: float, a_p: float) -> float:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -414,7 +423,8 @@ def chamber_height_m(phi_rad: float, r: float, l: float, v_c: float, a_p: float)
     .. [1] J. Chang, O. Güralp, Z. Filipi, D. Assanis, T.-W. Kuo, P. Najt, R. Rask, "New Heat
            Transfer Correlation for an HCCI Engine Derived from Measurements of Instantaneous
            Surface Heat Flux", SAE 2004-01-2996, 2004.
-    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     """
     return v_c / a_p + piston_position_m(phi_rad, r, l)
 
@@ -451,7 +461,8 @@ def wall_areas_m2(phi_rad: float, bore: float, r: float, l: float, v_c: float, a
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 and 12 (heat-transfer areas).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 and 12 (heat-transfer areas).
     """
     h = chamber_height_m(phi_rad, r, l, v_c, a_p)
     return a_p, math.pi * bore * h, a_p
@@ -474,7 +485,8 @@ def volume_array(phi_rad: np.ndarray, geom: Geometry) -> np.ndarray:
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.
@@ -509,7 +521,8 @@ def piston_kinematics_array(phi_rad: np.ndarray, geom: Geometry) -> dict[str, np
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 2 (slider-crank geometry).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank geometry).
     .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P.

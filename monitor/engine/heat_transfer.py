@@ -78,7 +78,8 @@ def woschni_htc_w_m2k(bore_m: float, pressure_pa: float, temperature_k: float, m
     ----------
     .. [1] G. Woschni, "A Universally Applicable Equation for the Instantaneous Heat Transfer
            Coefficient in the Internal Combustion Engine", SAE 670931, 1967.
-    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 12.
+    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 12.
     """
     w = c1 * mean_piston_speed_m_s
     if c2_m_sk != 0.0:
@@ -210,6 +211,7 @@ def heat_flow_w(htc_w_m2k: float, areas_m2: tuple[float, ...], gas_temperature_k
 
     References
     ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill, 1988, ch. 12 (convective wall heat flux).
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 12 (convective wall heat flux).
     """
     return htc_w_m2k * math.fsum(a * (gas_temperature_k - tw) for a, tw in zip(areas_m2, wall_temperatures_k))

@@ -107,6 +107,7 @@ class Nasa9Species:
 
     @property
     def composition(self) -> dict[str, float]:
+        """Elemental composition as {element symbol: atoms per molecule}."""
         return dict(self.elements)
 
 
@@ -136,6 +137,28 @@ def parse_nasa9(text: str) -> dict[str, Nasa9Species]:
     ``!``, the ``thermo`` keyword with its line of global ranges, ``END ...`` lines and
     records with zero intervals (condensed species at one assigned temperature) are skipped.
     Only the standard exponent set (-2, -1, 0, 1, 2, 3, 4) is accepted.
+
+    Parameters
+    ----------
+    text : str
+        Contents of a ``thermo.inp``-style file.
+
+    Returns
+    -------
+    dict of str to Nasa9Species
+        The ideal-gas records by species name (molar mass in kg/mol, heat of formation in
+        J/mol, temperatures in K).
+
+    Raises
+    ------
+    Nasa9FormatError
+        If the text does not follow the fixed-column layout.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002., appendix A (record layout).
     """
     lines = [ln.rstrip("\n") for ln in text.splitlines()]
     lines = [ln for ln in lines if ln.strip() and not ln.startswith("!")]
@@ -204,7 +227,19 @@ def parse_nasa9(text: str) -> dict[str, Nasa9Species]:
 
 @functools.lru_cache(maxsize=1)
 def load_nasa9() -> dict[str, Nasa9Species]:
-    """The shipped NASA-9 records (package data ``monitor/engine/data``)."""
+    """The shipped NASA-9 records (package data ``monitor/engine/data``).
+
+    Returns
+    -------
+    dict of str to Nasa9Species
+        The records of the species subset shipped with the package (cached).
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002 (the coefficients, as distributed in the NASA CEA ``thermo.inp``).
+    """
     text = resources.files("monitor.engine").joinpath("data", NASA9_RESOURCE).read_text("utf-8")
     recs = parse_nasa9(text)
     missing = [s for s in NASA9_SPECIES if s not in recs]
@@ -237,13 +272,41 @@ class SpeciesSet:
     element_matrix: np.ndarray
 
     def index(self, name: str) -> int:
+        """Position of a species in this set.
+
+        Parameters
+        ----------
+        name : str
+            Species name.
+
+        Returns
+        -------
+        int
+            Index into the set's arrays.
+
+        Raises
+        ------
+        ThermoError
+            If the species is not in the set.
+        """
         try:
             return self.names.index(name)
         except ValueError:
             raise ThermoError(f"species {name!r} is not in this set {self.names}") from None
 
     def vector(self, mole_fractions: Mapping[str, float]) -> np.ndarray:
-        """Mole-fraction vector in this set's order from a mapping (absent species = 0)."""
+        """Mole-fraction vector in this set's order from a mapping (absent species = 0).
+
+        Parameters
+        ----------
+        mole_fractions : Mapping[str, float]
+            Mole fraction (dimensionless) by species name.
+
+        Returns
+        -------
+        numpy.ndarray
+            Mole fractions in the order of :attr:`names`.
+        """
         x = np.zeros(len(self.names))
         for k, v in mole_fractions.items():
             x[self.index(k)] = float(v)
@@ -252,7 +315,30 @@ class SpeciesSet:
 
 @functools.lru_cache(maxsize=16)
 def species_set(names: tuple[str, ...] = NASA9_SPECIES) -> SpeciesSet:
-    """A :class:`SpeciesSet` of the named NASA-9 species (cached; arrays are read-only)."""
+    """A :class:`SpeciesSet` of the named NASA-9 species (cached; arrays are read-only).
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        Species names as spelled in the NASA file; default all shipped species.
+
+    Returns
+    -------
+    SpeciesSet
+        Coefficient array ``coeffs[k, i, :]`` = a1..a7, b1, b2, T_high of interval i,
+        molar masses [kg/mol], temperature limits [K] and the element matrix.
+
+    Raises
+    ------
+    ThermoError
+        For an unknown species or an unsupported element.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     recs = load_nasa9()
     names = tuple(names)
     unknown = [n for n in names if n not in recs]
@@ -289,6 +375,32 @@ def species_thermo(coeffs, k, t_k):
     """(cp/R, h/(RT), s°/R) of species ``k`` at ``t_k`` [K] (NASA-9, McBride et al. 2002 eqs. 1-3).
 
     Below the first or above the last interval the nearest interval's polynomial is used.
+
+    Parameters
+    ----------
+    coeffs : numpy.ndarray
+        Coefficient array (n_species, 3, 10) of a :class:`SpeciesSet`.
+    k : int
+        Species index.
+    t_k : float
+        Temperature, in kelvin.
+
+    Returns
+    -------
+    tuple of float
+        Dimensionless cp/R, h/(R T) (absolute basis: h(298.15 K) = heat of formation) and
+        standard-state (1 bar) entropy s°/R.
+
+    Notes
+    -----
+    The NASA-9 OH data use the 2002 heat of formation (37.28 kJ/mol); older NASA-7 sets
+    give about 39.35 kJ/mol.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
     """
     i = 0
     while i < N_INTERVALS - 1 and t_k > coeffs[k, i, 9]:
@@ -311,7 +423,29 @@ def species_thermo(coeffs, k, t_k):
 
 @njit(cache=True, nogil=True)
 def mixture_thermo(coeffs, x, t_k):
-    """Mole-fraction averages (cp/R, h/(RT), s°/R) of a mixture (no mixing entropy)."""
+    """Mole-fraction averages (cp/R, h/(RT), s°/R) of a mixture (no mixing entropy).
+
+    Parameters
+    ----------
+    coeffs : numpy.ndarray
+        Coefficient array (n_species, 3, 10) of a :class:`SpeciesSet`.
+    x : numpy.ndarray
+        Mole fractions in the set's order (dimensionless).
+    t_k : float
+        Temperature, in kelvin.
+
+    Returns
+    -------
+    tuple of float
+        Dimensionless cp/R, h/(R T) and s°/R of the ideal mixture, without the mixing and
+        pressure terms of the entropy.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     cp = 0.0
     h = 0.0
     s = 0.0
@@ -326,7 +460,31 @@ def mixture_thermo(coeffs, x, t_k):
 
 @njit(cache=True, nogil=True)
 def frozen_mass_props(coeffs, x, molar_mass_mix, t_k):
-    """(u, cv, h) [J/kg, J/(kg K), J/kg] of a frozen mixture of mole fractions ``x``."""
+    """(u, cv, h) [J/kg, J/(kg K), J/kg] of a frozen mixture of mole fractions ``x``.
+
+    Parameters
+    ----------
+    coeffs : numpy.ndarray
+        Coefficient array (n_species, 3, 10) of a :class:`SpeciesSet`.
+    x : numpy.ndarray
+        Mole fractions in the set's order (dimensionless).
+    molar_mass_mix : float
+        Molar mass of the mixture, in kilograms per mole.
+    t_k : float
+        Temperature, in kelvin.
+
+    Returns
+    -------
+    tuple of float
+        Specific internal energy u = h - R T [J/kg], cv = cp - R [J/(kg K)] and specific
+        enthalpy h [J/kg], absolute basis.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     cp_r, h_rt, _s = mixture_thermo(coeffs, x, t_k)
     r = R_UNIVERSAL_J_MOLK / molar_mass_mix
     h = h_rt * r * t_k
@@ -354,39 +512,194 @@ def _species_eval(name: str, t_k, which: int):
 
 
 def cp_over_r(name: str, t_k):
-    """cp/R of a species (scalar or array of temperatures)."""
+    """cp/R of a species (scalar or array of temperatures).
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
+    t_k : float or array_like
+        Temperature(s), in kelvin (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Dimensionless heat capacity cp/R, the shape of ``t_k``.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return _species_eval(name, t_k, 0)
 
 
 def h_over_rt(name: str, t_k):
-    """h/(R T) of a species, absolute basis (h(298.15 K) = heat of formation)."""
+    """h/(R T) of a species, absolute basis (h(298.15 K) = heat of formation).
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
+    t_k : float or array_like
+        Temperature(s), in kelvin (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Dimensionless enthalpy h/(R T), the shape of ``t_k``.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return _species_eval(name, t_k, 1)
 
 
 def s_over_r(name: str, t_k):
-    """Standard-state (1 bar) entropy s°/R of a species."""
+    """Standard-state (1 bar) entropy s°/R of a species.
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
+    t_k : float or array_like
+        Temperature(s), in kelvin (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Dimensionless entropy s°/R, the shape of ``t_k``.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return _species_eval(name, t_k, 2)
 
 
 def molar_cp_j_molk(name: str, t_k):
+    """Molar heat capacity cp = R (cp/R) of a species.
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
+    t_k : float or array_like
+        Temperature(s), in kelvin (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Molar cp, in joules per mole and kelvin.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return R_UNIVERSAL_J_MOLK * np.asarray(cp_over_r(name, t_k))[()]
 
 
 def molar_h_j_mol(name: str, t_k):
+    """Molar enthalpy h = R T (h/(R T)) of a species, absolute basis.
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
+    t_k : float or array_like
+        Temperature(s), in kelvin (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Molar enthalpy including the heat of formation, in joules per mole.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return R_UNIVERSAL_J_MOLK * np.asarray(t_k, float) * np.asarray(h_over_rt(name, t_k))[()]
 
 
 def molar_u_j_mol(name: str, t_k):
+    """Molar internal energy u = h - R T of a species (ideal gas).
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
+    t_k : float or array_like
+        Temperature(s), in kelvin (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Molar internal energy, absolute basis, in joules per mole.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return molar_h_j_mol(name, t_k) - R_UNIVERSAL_J_MOLK * np.asarray(t_k, float)[()]
 
 
 def molar_s_j_molk(name: str, t_k):
-    """Standard-state molar entropy at 1 bar."""
+    """Standard-state molar entropy at 1 bar.
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
+    t_k : float or array_like
+        Temperature(s), in kelvin (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Molar entropy s°, in joules per mole and kelvin.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return R_UNIVERSAL_J_MOLK * np.asarray(s_over_r(name, t_k))[()]
 
 
 def molar_g_j_mol(name: str, t_k):
-    """Standard-state molar Gibbs energy g° = h - T s° (absolute enthalpy basis)."""
+    """Standard-state molar Gibbs energy g° = h - T s° (absolute enthalpy basis).
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
+    t_k : float or array_like
+        Temperature(s), in kelvin (> 0).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        Molar Gibbs energy at 1 bar, in joules per mole.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return molar_h_j_mol(name, t_k) - np.asarray(t_k, float) * molar_s_j_molk(name, t_k)
 
 
@@ -411,11 +724,32 @@ class MixtureState:
 
     @property
     def gamma(self) -> float:
+        """Ratio of specific heats cp / cv (dimensionless)."""
         return self.cp_j_kgk / self.cv_j_kgk
 
 
 def normalise_composition(mole_fractions: Mapping[str, float]) -> dict[str, float]:
-    """Check and normalise a mole-fraction mapping (non-negative, finite, sum > 0)."""
+    """Check and normalise a mole-fraction mapping (non-negative, finite, sum > 0).
+
+    Parameters
+    ----------
+    mole_fractions : Mapping[str, float]
+        Amounts by species name (any positive scale: moles or mole fractions).
+
+    Returns
+    -------
+    dict of str to float
+        Mole fractions summing to 1 (dimensionless).
+
+    Raises
+    ------
+    ThermoError
+        For an empty mapping, negative or non-finite values, or a zero sum.
+
+    References
+    ----------
+    No formula: input validation and normalisation only.
+    """
     if not mole_fractions:
         raise ThermoError("empty composition")
     tot = 0.0
@@ -429,6 +763,29 @@ def normalise_composition(mole_fractions: Mapping[str, float]) -> dict[str, floa
 
 
 def molar_mass_kg_mol(mole_fractions: Mapping[str, float]) -> float:
+    """Molar mass of an ideal-gas mixture, M = sum x_i M_i.
+
+    Parameters
+    ----------
+    mole_fractions : Mapping[str, float]
+        Amounts by NASA species name (normalised here).
+
+    Returns
+    -------
+    float
+        Molar mass of the mixture, in kilograms per mole.
+
+    Raises
+    ------
+    ThermoError
+        For an unknown species or a bad composition.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002 (species molar masses).
+    """
     recs = load_nasa9()
     x = normalise_composition(mole_fractions)
     try:
@@ -443,6 +800,32 @@ def mixture_properties(mole_fractions: Mapping[str, float], t_k: float,
 
     h and u are on the NASA absolute basis (formation enthalpies included); s includes the
     ideal mixing term and the pressure term, s = sum x_i (s_i° - R ln(x_i p/p°)) / M.
+
+    Parameters
+    ----------
+    mole_fractions : Mapping[str, float]
+        Amounts by NASA species name (normalised here).
+    t_k : float
+        Temperature, in kelvin (> 0).
+    pressure_pa : float, optional
+        Pressure, in pascals; default the 1 bar standard state.
+
+    Returns
+    -------
+    MixtureState
+        Molar mass [kg/mol], R [J/(kg K)], cp and cv [J/(kg K)], h and u [J/kg] and s
+        [J/(kg K)] at (T, p).
+
+    Raises
+    ------
+    ThermoError
+        For a bad composition, temperature or pressure.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
     """
     x = normalise_composition(mole_fractions)
     t = float(_check_t(t_k))
@@ -497,6 +880,7 @@ class Fuel:
 
     @property
     def molar_mass_kg_mol(self) -> float:
+        """Mean molar mass of the fuel vapour, in kilograms per mole."""
         recs = load_nasa9()
         return sum(x * recs[s].molar_mass_kg_mol for s, x in zip(self.species, self.mole_fractions))
 
@@ -507,6 +891,7 @@ class Fuel:
         return a["C"] + a["H"] / 4.0 - a["O"] / 2.0
 
     def composition(self) -> dict[str, float]:
+        """Mole fractions of the fuel vapour as {species name: mole fraction}."""
         return dict(zip(self.species, self.mole_fractions))
 
 
@@ -515,6 +900,36 @@ def fuel_blend(base_species: str, ethanol_volume_fraction: float = 0.0, name: st
 
     Moles per unit liquid volume are rho/M with the densities of
     :data:`FUEL_LIQUID_DENSITY_KG_M3`.
+
+    Parameters
+    ----------
+    base_species : str
+        NASA name of the base fuel (iso-octane, n-heptane, toluene or ethanol).
+    ethanol_volume_fraction : float, optional
+        Liquid-volume fraction of ethanol, in [0, 1] (dimensionless); default 0.
+    name : str or None, optional
+        Label of the fuel; default derived from the species.
+
+    Returns
+    -------
+    Fuel
+        The surrogate with the vapour mole fractions of its species.
+
+    Raises
+    ------
+    ThermoError
+        For an unknown base species or a fraction outside [0, 1].
+
+    Notes
+    -----
+    The liquid densities (about 15-20 degC) are typical handbook values, not tied to a
+    cited source.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002 (species molar masses).
     """
     if not 0.0 <= ethanol_volume_fraction <= 1.0:
         raise ThermoError(f"ethanol_volume_fraction must be in [0, 1], got {ethanol_volume_fraction!r}")
@@ -539,6 +954,27 @@ def fuel_from_config(fuel_table) -> Fuel:
     ``formula`` picks the base species (C8H18 iso-octane, C7H16 n-heptane, C7H8 toluene,
     C2H6O ethanol); ``ethanol_volume_fraction`` blends it with ethanol by volume. Other
     formulas raise :class:`ThermoError`: without a NASA record there is no enthalpy.
+
+    Parameters
+    ----------
+    fuel_table : FuelTable
+        The ``[fuel]`` table of an engine description.
+
+    Returns
+    -------
+    Fuel
+        The NASA-9 surrogate.
+
+    Raises
+    ------
+    ThermoError
+        If the formula has no NASA-9 surrogate.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002 (the surrogate species' data).
     """
     f = {k: float(v) for k, v in dict(fuel_table.formula).items()}
     key = (f.get("C", 0.0), f.get("H", 0.0), f.get("O", 0.0), f.get("N", 0.0))
@@ -550,7 +986,27 @@ def fuel_from_config(fuel_table) -> Fuel:
 
 
 def as_fuel(fuel) -> Fuel:
-    """Accept a :class:`Fuel`, an engine ``FuelTable`` or a whole ``EngineConfig``."""
+    """Accept a :class:`Fuel`, an engine ``FuelTable`` or a whole ``EngineConfig``.
+
+    Parameters
+    ----------
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel, or what holds it.
+
+    Returns
+    -------
+    Fuel
+        The fuel surrogate.
+
+    Raises
+    ------
+    ThermoError
+        For any other type.
+
+    References
+    ----------
+    No formula: argument conversion only.
+    """
     if isinstance(fuel, Fuel):
         return fuel
     if hasattr(fuel, "fuel") and hasattr(fuel, "engine"):
@@ -561,11 +1017,45 @@ def as_fuel(fuel) -> Fuel:
 
 
 def air_molar_mass_kg_mol() -> float:
+    """Molar mass of the standard dry air of :data:`AIR_MOLE_FRACTIONS`, in kilograms per mole.
+
+    Returns
+    -------
+    float
+        About 0.02896 kg/mol (N2 0.78084, O2 0.209476, Ar 0.00934, CO2 0.000314, renormalised).
+
+    References
+    ----------
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 3 (composition of dry air, M_air = 28.96).
+    .. [2] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002 (species molar masses).
+    """
     return molar_mass_kg_mol(AIR_MOLE_FRACTIONS)
 
 
 def stoich_air_fuel_ratio(fuel) -> float:
-    """Stoichiometric air/fuel mass ratio with :data:`AIR_MOLE_FRACTIONS` (air CO2 is inert)."""
+    """Stoichiometric air/fuel mass ratio with :data:`AIR_MOLE_FRACTIONS` (air CO2 is inert).
+
+    AFR_s = (a_s / x_O2,air) M_air / M_fuel, a_s = C + H/4 - O/2.
+
+    Parameters
+    ----------
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel surrogate, an engine file's ``[fuel]`` table or a whole engine.
+
+    Returns
+    -------
+    float
+        Stoichiometric air/fuel ratio, in kilograms of air per kilogram of fuel (15.13 for
+        iso-octane).
+
+    References
+    ----------
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 3, eq. 3.9.
+    """
     fu = as_fuel(fuel)
     n_air = fu.stoich_o2_mol_per_mol / AIR_MOLE_FRACTIONS["O2"]
     return n_air * air_molar_mass_kg_mol() / fu.molar_mass_kg_mol
@@ -579,7 +1069,25 @@ def _check_lambda(lambda_: float) -> float:
 
 
 def fuel_mass_fraction(fuel, lambda_: float) -> float:
-    """kg fuel per kg fresh charge: 1 / (1 + lambda * AFR_s)."""
+    """kg fuel per kg fresh charge: 1 / (1 + lambda * AFR_s).
+
+    Parameters
+    ----------
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel surrogate, an engine file's ``[fuel]`` table or a whole engine.
+    lambda_ : float
+        Air-fuel equivalence ratio lambda, in [0.3, 5] (dimensionless).
+
+    Returns
+    -------
+    float
+        Fuel mass fraction of the fresh charge (dimensionless).
+
+    References
+    ----------
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 3 (air/fuel ratio and equivalence ratio).
+    """
     return 1.0 / (1.0 + _check_lambda(lambda_) * stoich_air_fuel_ratio(fuel))
 
 
@@ -589,6 +1097,24 @@ def lower_heating_value_j_kg(fuel) -> float:
     LHV = [h_f(fuel) + a_s h_f(O2) - C h_f(CO2) - H/2 h_f(H2O, gas) - N/2 h_f(N2)] / M_fuel.
     (The liquid-fuel value is lower by the heat of vaporisation, which the gas data lack:
     about 0.31 MJ/kg for iso-octane.)
+
+    Parameters
+    ----------
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel surrogate, an engine file's ``[fuel]`` table or a whole engine.
+
+    Returns
+    -------
+    float
+        Lower heating value of the vapour, in joules per kilogram of fuel.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 3 (heating values).
     """
     fu = as_fuel(fuel)
     a = fu.atoms
@@ -600,7 +1126,25 @@ def lower_heating_value_j_kg(fuel) -> float:
 
 
 def fresh_charge(fuel, lambda_: float) -> dict[str, float]:
-    """Mole fractions of fuel vapour + dry air at air-fuel equivalence ratio ``lambda_``."""
+    """Mole fractions of fuel vapour + dry air at air-fuel equivalence ratio ``lambda_``.
+
+    Parameters
+    ----------
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel surrogate, an engine file's ``[fuel]`` table or a whole engine.
+    lambda_ : float
+        Air-fuel equivalence ratio lambda, in [0.3, 5] (dimensionless).
+
+    Returns
+    -------
+    dict of str to float
+        Mole fractions of the fuel species and N2, O2, Ar, CO2 (dimensionless, sum 1).
+
+    References
+    ----------
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 3 (combustion stoichiometry).
+    """
     fu = as_fuel(fuel)
     lam = _check_lambda(lambda_)
     n_air = lam * fu.stoich_o2_mol_per_mol / AIR_MOLE_FRACTIONS["O2"]
@@ -611,7 +1155,26 @@ def fresh_charge(fuel, lambda_: float) -> dict[str, float]:
 
 
 def element_moles_per_kg(fuel, lambda_: float) -> dict[str, float]:
-    """Moles of each element (C, H, O, N, Ar) in 1 kg of fresh charge."""
+    """Moles of each element (C, H, O, N, Ar) in 1 kg of fresh charge.
+
+    Parameters
+    ----------
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel surrogate, an engine file's ``[fuel]`` table or a whole engine.
+    lambda_ : float
+        Air-fuel equivalence ratio lambda, in [0.3, 5] (dimensionless).
+
+    Returns
+    -------
+    dict of str to float
+        Element amounts, in moles per kilogram of charge.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002 (elemental formulas and molar masses).
+    """
     x = fresh_charge(fuel, lambda_)
     recs = load_nasa9()
     mm = molar_mass_kg_mol(x)
@@ -623,7 +1186,28 @@ def element_moles_per_kg(fuel, lambda_: float) -> dict[str, float]:
 
 
 def water_gas_shift_k(t_k: float) -> float:
-    """K = x_CO2 x_H2 / (x_CO x_H2O) of CO + H2O <=> CO2 + H2 from the NASA-9 Gibbs energies."""
+    """K = x_CO2 x_H2 / (x_CO x_H2O) of CO + H2O <=> CO2 + H2 from the NASA-9 Gibbs energies.
+
+    K = exp(-Delta g° / (R T)); no mole change, so K does not depend on pressure.
+
+    Parameters
+    ----------
+    t_k : float
+        Temperature, in kelvin.
+
+    Returns
+    -------
+    float
+        Equilibrium constant (dimensionless).
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 4 (water-gas equilibrium in rich products).
+    """
     dg = (molar_g_j_mol("CO2", t_k) + molar_g_j_mol("H2", t_k)
           - molar_g_j_mol("CO", t_k) - molar_g_j_mol("H2O", t_k))
     return float(math.exp(-dg / (R_UNIVERSAL_J_MOLK * float(t_k))))
@@ -636,6 +1220,33 @@ def complete_combustion_products(fuel, lambda_: float, *, water_gas_t_k: float =
     between CO and H2 by the water-gas shift equilibrium CO + H2O <=> CO2 + H2 at the fixed
     temperature ``water_gas_t_k`` (default 1740 K, the freezing temperature Heywood uses for SI
     exhaust, sect. 4.2; K = 0.28 from the NASA-9 data). Solved in closed form (a quadratic).
+
+    Parameters
+    ----------
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel surrogate, an engine file's ``[fuel]`` table or a whole engine.
+    lambda_ : float
+        Air-fuel equivalence ratio lambda, in [0.3, 5] (dimensionless).
+    water_gas_t_k : float, optional
+        Temperature of the water-gas equilibrium, in kelvin; default 1740.
+
+    Returns
+    -------
+    dict of str to float
+        Mole fractions of CO2, CO, H2O, H2, O2, N2 and Ar (dimensionless, sum 1).
+
+    Raises
+    ------
+    ThermoError
+        If the mixture is too rich for CO and H2 alone (solid carbon would form).
+
+    References
+    ----------
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, sect. 4.2.
+    .. [2] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
     """
     fu = as_fuel(fuel)
     lam = _check_lambda(lambda_)
@@ -678,6 +1289,27 @@ def nasa9_region_coeffs(name: str) -> list[float]:
     This is the layout of ``cantera.Nasa9PolyMultiTempRegion(T_low, T_high, P_ref, coeffs)``,
     used by the tests and benchmarks to build Cantera species from the same data (no Cantera
     import here).
+
+    Parameters
+    ----------
+    name : str
+        Species name as spelled in the NASA file.
+
+    Returns
+    -------
+    list of float
+        Number of intervals, then per interval T_low [K], T_high [K], a1..a7, b1, b2.
+
+    Raises
+    ------
+    ThermoError
+        For an unknown species.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
     """
     recs = load_nasa9()
     if name not in recs:
