@@ -106,7 +106,29 @@ class EquilibriumError(ThermoError):
 
 @njit(cache=True, nogil=True)
 def nasa_species_props(coeffs, t_k, cp_r, h_rt, g_rt):
-    """Fill cp/R, h/(RT), g°/(RT) of the 12 product species at ``t_k``."""
+    """Fill cp/R, h/(RT), g°/(RT) of the 12 product species at ``t_k``.
+
+    Parameters
+    ----------
+    coeffs : numpy.ndarray
+        Coefficient array of the product :class:`~monitor.engine.thermo.SpeciesSet`
+        (species in the order of :data:`BURNED_SPECIES`).
+    t_k : float
+        Temperature, in kelvin.
+    cp_r, h_rt, g_rt : numpy.ndarray
+        Output arrays of length 12: cp/R, h/(R T) and g°/(R T) (dimensionless, 1 bar).
+
+    Returns
+    -------
+    None
+        The results are written into ``cp_r``, ``h_rt`` and ``g_rt``.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     for j in range(12):
         a, b, c = species_thermo(coeffs, j, t_k)
         cp_r[j] = a
@@ -121,6 +143,45 @@ def olikara_borman_g_rt(ob, g_rt_nasa, h_rt_nasa, t_k, g_rt, dg_rt_dt):
     The reference species H2, O2, N2, CO keep their NASA-9 values; every other species gets
     g_j = sum nu_ref g_ref - ln Kp,bar(T), which leaves all seven reaction equilibria exactly
     those of the fits (only reaction Gibbs energies affect the composition). Ar is inert.
+
+    log10 Kp = A ln(T/1000) + B/T + C + D T + E T^2 with Kp in atm, converted to the 1 bar
+    standard state with the mole change of each reaction.
+
+    Parameters
+    ----------
+    ob : numpy.ndarray
+        Fit coefficients (7, 5), rows as :data:`OLIKARA_BORMAN_COEFFS`.
+    g_rt_nasa : numpy.ndarray
+        NASA-9 g°/(R T) of the 12 product species (dimensionless).
+    h_rt_nasa : numpy.ndarray
+        NASA-9 h/(R T) of the 12 product species (dimensionless).
+    t_k : float
+        Temperature, in kelvin.
+    g_rt, dg_rt_dt : numpy.ndarray
+        Outputs of length 12: effective g°/(R T) (dimensionless) and its temperature
+        derivative, in 1/K.
+
+    Returns
+    -------
+    None
+        The results are written into ``g_rt`` and ``dg_rt_dt``.
+
+    Notes
+    -----
+    The fits are valid for 600-4000 K. Checked against NASA Gibbs data they agree within
+    0.02 in log10 Kp, except NO (0.086 at 600 K: the fit's heat of formation of NO is about
+    1 kJ/mol lower) and OH against NASA-9 (0.19 at 600 K: OH heat of formation revised in
+    2002). The last NO coefficient is negative (one secondary source prints a plus sign; the
+    check against NASA data confirms the minus).
+
+    References
+    ----------
+    .. [1] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+           Equilibrium Combustion Products with Some Applications to I.C. Engines",
+           SAE 750468, 1975.
+    .. [2] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
     """
     for j in range(12):
         g_rt[j] = g_rt_nasa[j]
@@ -346,6 +407,47 @@ def solve_equilibrium(bred, b_ar, gt, ln_p, n_out, work_pi):
 
     ``bred`` = (C, H, N, E) element amounts, ``b_ar`` moles of Ar. ``work_pi[5]`` receives the
     converged (pi_C, pi_H, pi_N, pi_E, ln n). Returns (status, iterations).
+
+    Newton iterations on the element potentials and ln n (damped, with backtracking on the
+    scaled residual), started from the exact equilibrium of the major-species sub-problem.
+
+    Parameters
+    ----------
+    bred : numpy.ndarray
+        Element amounts C, H, N and excess oxygen E = O - 2 C - H/2, in moles (per the
+        chosen basis, e.g. per kilogram).
+    b_ar : float
+        Argon amount, in moles (same basis).
+    gt : numpy.ndarray
+        g°/(R T) + ln(p/p°) of the 12 product species (dimensionless).
+    ln_p : float
+        ln(p/p°) with p° = 1 bar (dimensionless).
+    n_out : numpy.ndarray
+        Output, length 12: species amounts in :data:`BURNED_SPECIES` order, in moles.
+    work_pi : numpy.ndarray
+        Output, length 5: the converged element potentials and ln(total moles).
+
+    Returns
+    -------
+    tuple of int
+        (status, iterations); status ``STATUS_OK``, ``STATUS_MAXITER`` or
+        ``STATUS_BAD_INPUT``.
+
+    Notes
+    -----
+    Derived here: the (C, H, N, E) element basis, whose potentials are those of CO2, H2O,
+    N2 and O2, keeps the system well conditioned down to room temperature.
+
+    References
+    ----------
+    .. [1] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+           Equilibrium Combustion Products with Some Applications to I.C. Engines",
+           SAE 750468, 1975.
+    .. [2] S. Gordon, B. J. McBride, "Computer Program for Calculation of Complex Chemical
+           Equilibrium Compositions and Applications", NASA RP-1311, 1994, ch. 2 (element-potential method).
+    .. [3] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
     """
     if not (bred[0] > 0.0 and bred[1] > 0.0 and bred[2] > 0.0 and b_ar >= 0.0):
         return STATUS_BAD_INPUT, 0
@@ -431,6 +533,46 @@ def burned_state(coeffs, bred, b_ar, t_k, p_pa, kp_mode, n_out, out):
     ``bred``/``b_ar``: element amounts per kg (C, H, N, E and Ar). Fills ``n_out[12]`` (mol/kg)
     and ``out[8]`` = u [J/kg], R [J/(kg K)], du/dT|p, du/dp|T, dR/dT|p, dR/dp|T, cp_frozen
     [J/(kg K)], h [J/kg]. Returns (status, iterations).
+
+    The partial derivatives include the composition change; they follow from the
+    implicit-function theorem on the converged Newton system.
+
+    Parameters
+    ----------
+    coeffs : numpy.ndarray
+        Coefficient array of the product species set (:data:`BURNED_SPECIES` order).
+    bred : numpy.ndarray
+        Element amounts C, H, N, E, in moles per kilogram of mixture.
+    b_ar : float
+        Argon, in moles per kilogram.
+    t_k : float
+        Temperature, in kelvin.
+    p_pa : float
+        Pressure, in pascals.
+    kp_mode : int
+        ``KP_NASA9`` (equilibrium constants from NASA-9 Gibbs energies) or
+        ``KP_OLIKARA_BORMAN`` (the Olikara-Borman fits).
+    n_out : numpy.ndarray
+        Output, length 12: species amounts, in moles per kilogram.
+    out : numpy.ndarray
+        Output, length 8: u [J/kg], R [J/(kg K)], du/dT [J/(kg K)], du/dp [J/(kg Pa)],
+        dR/dT [J/(kg K^2)], dR/dp [J/(kg K Pa)], frozen cp [J/(kg K)], h [J/kg].
+
+    Returns
+    -------
+    tuple of int
+        (status, iterations) of :func:`solve_equilibrium`.
+
+    References
+    ----------
+    .. [1] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+           Equilibrium Combustion Products with Some Applications to I.C. Engines",
+           SAE 750468, 1975.
+    .. [2] S. Gordon, B. J. McBride, "Computer Program for Calculation of Complex Chemical
+           Equilibrium Compositions and Applications", NASA RP-1311, 1994, ch. 2 (element-potential method).
+    .. [3] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
     """
     cp_r = np.empty(12)
     h_rt = np.empty(12)
@@ -544,11 +686,31 @@ class ElementAmounts:
     excess_o: float  # E = O - 2C - H/2, computed without cancellation where possible
 
     def reduced(self) -> np.ndarray:
+        """Reduced element vector (C, H, N, E) for the solver, in moles per kilogram.
+
+        Returns
+        -------
+        numpy.ndarray
+            C, H, N and the excess oxygen E = O - 2 C - H/2.
+        """
         return np.array([self.c, self.h, self.n, self.excess_o])
 
     @classmethod
     def from_fuel(cls, fuel, lambda_: float) -> "ElementAmounts":
-        """Elements of 1 kg of fresh charge; E = 2 a_s (lambda - 1) n_fuel exactly."""
+        """Elements of 1 kg of fresh charge; E = 2 a_s (lambda - 1) n_fuel exactly.
+
+        Parameters
+        ----------
+        fuel : Fuel, FuelTable or EngineConfig
+            The fuel surrogate or what holds it.
+        lambda_ : float
+            Air-fuel equivalence ratio (dimensionless).
+
+        Returns
+        -------
+        ElementAmounts
+            Element amounts, in moles per kilogram of charge.
+        """
         fu = as_fuel(fuel)
         el = element_moles_per_kg(fu, lambda_)
         n_fuel = fuel_mass_fraction(fu, lambda_) / fu.molar_mass_kg_mol
@@ -557,6 +719,20 @@ class ElementAmounts:
 
     @classmethod
     def from_moles(cls, c: float, h: float, o: float, n: float, ar: float = 0.0) -> "ElementAmounts":
+        """Element amounts from C, H, O, N (and Ar) moles; E = O - 2 C - H/2.
+
+        Parameters
+        ----------
+        c, h, o, n : float
+            Carbon, hydrogen, oxygen and nitrogen atoms, in moles (per kilogram of mixture).
+        ar : float, optional
+            Argon, in moles; default 0.
+
+        Returns
+        -------
+        ElementAmounts
+            The amounts with the excess oxygen computed.
+        """
         return cls(c, h, o, n, ar, o - 2.0 * c - 0.5 * h)
 
 
@@ -580,6 +756,7 @@ class EquilibriumState:
 
     @property
     def molar_mass_kg_mol(self) -> float:
+        """Mean molar mass R_u / R of the burned gas, in kilograms per mole."""
         return R_UNIVERSAL_J_MOLK / self.r_j_kgk
 
 
@@ -591,6 +768,22 @@ def _kp_mode(kp_source: str) -> int:
 
 
 def burned_species_set():
+    """The :class:`~monitor.engine.thermo.SpeciesSet` of the 12 product species.
+
+    Returns
+    -------
+    SpeciesSet
+        H, O, N, H2, OH, CO, NO, O2, H2O, CO2, N2 and Ar, in :data:`BURNED_SPECIES` order.
+
+    References
+    ----------
+    .. [1] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+           Equilibrium Combustion Products with Some Applications to I.C. Engines",
+           SAE 750468, 1975 (species set).
+    .. [2] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    """
     return species_set(BURNED_SPECIES)
 
 
@@ -603,6 +796,42 @@ def equilibrate(fuel_or_elements, lambda_: float | None, t_k: float, pressure_pa
     near full atomisation (T > 5700 K with p < 300 Pa) the start from the undissociated
     sub-problem is too far off and Newton stalls. Raises :class:`EquilibriumError` on bad
     input or if Newton does not converge.
+
+    Parameters
+    ----------
+    fuel_or_elements : Fuel, FuelTable, EngineConfig or ElementAmounts
+        The fuel (with ``lambda_``) or the element amounts per kilogram.
+    lambda_ : float or None
+        Air-fuel equivalence ratio (dimensionless); required with a fuel.
+    t_k : float
+        Temperature, in kelvin.
+    pressure_pa : float
+        Pressure, in pascals.
+    kp_source : {"nasa9", "olikara_borman"}, optional
+        Source of the equilibrium constants; default NASA-9 Gibbs energies.
+
+    Returns
+    -------
+    EquilibriumState
+        Mole fractions, moles per kilogram, u and h [J/kg], R [J/(kg K)], the partial
+        derivatives of u and R with respect to T and p, frozen cp [J/(kg K)] and the
+        Newton iterations.
+
+    Raises
+    ------
+    EquilibriumError
+        For inputs out of range or no convergence.
+
+    References
+    ----------
+    .. [1] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+           Equilibrium Combustion Products with Some Applications to I.C. Engines",
+           SAE 750468, 1975.
+    .. [2] S. Gordon, B. J. McBride, "Computer Program for Calculation of Complex Chemical
+           Equilibrium Compositions and Applications", NASA RP-1311, 1994, ch. 2 (element-potential method).
+    .. [3] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
     """
     if isinstance(fuel_or_elements, ElementAmounts):
         el = fuel_or_elements

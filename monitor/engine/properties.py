@@ -81,18 +81,22 @@ class GasTables:
 
     @property
     def t_nodes_k(self) -> np.ndarray:
+        """Temperature nodes of the tables, in kelvin."""
         return self.meta[0] + self.meta[1] * np.arange(int(self.meta[2]))
 
     @property
     def p_nodes_pa(self) -> np.ndarray:
+        """Pressure nodes of the burned-gas table, in pascals (uniform in ln p)."""
         return np.exp(self.meta[3] + self.meta[4] * np.arange(int(self.meta[5])))
 
     @property
     def r_fresh_j_kgk(self) -> float:
+        """Specific gas constant of the fresh charge, in joules per kilogram and kelvin."""
         return float(self.meta[6])
 
     @property
     def r_products_j_kgk(self) -> float:
+        """Specific gas constant of the frozen complete-combustion products, in J/(kg K)."""
         return float(self.meta[7])
 
 
@@ -147,13 +151,60 @@ def _frozen_lookup(meta, tab, t_k, r):
 
 @njit(cache=True, nogil=True)
 def fresh_props(meta, fresh, t_k):
-    """(u_j_kg, cv_j_kgk, h_j_kg) of the fresh charge (fuel vapour + air, frozen) at ``t_k``."""
+    """(u_j_kg, cv_j_kgk, h_j_kg) of the fresh charge (fuel vapour + air, frozen) at ``t_k``.
+
+    Cubic Hermite in T through the node values and node slopes cv, linear continuation
+    outside the table.
+
+    Parameters
+    ----------
+    meta : numpy.ndarray
+        Table grid description ``GasTables.meta``.
+    fresh : numpy.ndarray
+        Table ``GasTables.fresh`` (3, n_t).
+    t_k : float
+        Temperature, in kelvin.
+
+    Returns
+    -------
+    tuple of float
+        u [J/kg], cv [J/(kg K)] and h [J/kg], absolute (NASA-9) energy basis.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002 (node values).
+    .. [2] Interpolation derived here (cubic Hermite, so cv is the exact derivative of u).
+    """
     return _frozen_lookup(meta, fresh, t_k, meta[6])
 
 
 @njit(cache=True, nogil=True)
 def products_props(meta, products, t_k):
-    """(u_j_kg, cv_j_kgk, h_j_kg) of the frozen complete-combustion products at ``t_k``."""
+    """(u_j_kg, cv_j_kgk, h_j_kg) of the frozen complete-combustion products at ``t_k``.
+
+    Parameters
+    ----------
+    meta : numpy.ndarray
+        Table grid description ``GasTables.meta``.
+    products : numpy.ndarray
+        Table ``GasTables.products`` (3, n_t).
+    t_k : float
+        Temperature, in kelvin.
+
+    Returns
+    -------
+    tuple of float
+        u [J/kg], cv [J/(kg K)] and h [J/kg], absolute (NASA-9) energy basis.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002 (node values).
+    .. [2] Interpolation derived here (cubic Hermite, so cv is the exact derivative of u).
+    """
     return _frozen_lookup(meta, products, t_k, meta[7])
 
 
@@ -218,6 +269,33 @@ def burned_props(meta, burned, t_k, p_pa):
     (T, ln p): the four derivatives are the exact partial derivatives of the returned u and r.
     Beyond the T range: linear continuation with the end slope; beyond the p range: values
     and slopes of the boundary (p clamped). NaN in, NaN out.
+
+    Parameters
+    ----------
+    meta : numpy.ndarray
+        Table grid description ``GasTables.meta``.
+    burned : numpy.ndarray
+        Table ``GasTables.burned`` (6, n_t, n_p).
+    t_k : float
+        Temperature, in kelvin.
+    p_pa : float
+        Pressure, in pascals.
+
+    Returns
+    -------
+    tuple of float
+        u [J/kg], R [J/(kg K)], du/dT [J/(kg K)], du/dp [J/(kg Pa)], dR/dT [J/(kg K^2)],
+        dR/dp [J/(kg K Pa)].
+
+    References
+    ----------
+    .. [1] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+           Equilibrium Combustion Products with Some Applications to I.C. Engines",
+           SAE 750468, 1975 (equilibrium species set; node values from the NASA-9 Gibbs energies).
+    .. [2] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    .. [3] Interpolation derived here (bicubic Hermite patch in T and ln p).
     """
     if p_pa != p_pa or t_k != t_k:
         nan = math.nan
@@ -347,6 +425,43 @@ def build_gas_tables(fuel, lambda_: float, *, t_min_k=200.0, t_max_k=3500.0, dt_
 
     Cached per (fuel, lambda, grid): repeated calls return the same (read-only) object.
     Raises :class:`GasTableError` for a bad grid or lambda outside 0.5..2.
+
+    Parameters
+    ----------
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel surrogate or what holds it.
+    lambda_ : float
+        Air-fuel equivalence ratio, in [0.5, 2] (dimensionless).
+    t_min_k, t_max_k : float, optional
+        Temperature range of the tables, in kelvin (default 200-3500).
+    dt_k : float, optional
+        Temperature step, in kelvin (default 5).
+    p_min_pa, p_max_pa : float, optional
+        Pressure range of the burned-gas table, in pascals (default 2e4-3e7).
+    n_p : int, optional
+        Number of pressure nodes (uniform in ln p), default 48.
+
+    Returns
+    -------
+    GasTables
+        Fresh-charge, frozen-product and equilibrium burned-gas tables with the fuel mass
+        fraction, lower heating value [J/kg] and stoichiometric air/fuel ratio.
+
+    Raises
+    ------
+    GasTableError
+        For a bad grid or lambda.
+
+    References
+    ----------
+    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    .. [2] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+           Equilibrium Combustion Products with Some Applications to I.C. Engines",
+           SAE 750468, 1975.
+    .. [3] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, sect. 4.2 (rich residual gas frozen at 1740 K).
     """
     fu = as_fuel(fuel)
     lam = float(lambda_)
@@ -379,6 +494,31 @@ def table_error(tables: GasTables, fuel, *, n: int = 400, seed: int = 0,
     absolute u error [J/kg], max relative errors of R, du_dT, dR_dT, the max of
     |du_dp error| / max|du_dp| and the same for dR_dp, and the max frozen-table u errors.
     Not for the hot path (one equilibrium solve per point).
+
+    Parameters
+    ----------
+    tables : GasTables
+        The tables to check.
+    fuel : Fuel, FuelTable or EngineConfig
+        The fuel the tables were built for.
+    n : int, optional
+        Number of random points, default 400.
+    seed : int, optional
+        Seed of the random generator, default 0.
+    t_range_k : tuple of float or None, optional
+        Temperature range of the points, in kelvin; default the table range.
+    p_range_pa : tuple of float or None, optional
+        Pressure range, in pascals; default the table range.
+
+    Returns
+    -------
+    dict of str to float
+        Error measures (J/kg for absolute u errors, dimensionless for the relative ones) and
+        ``n_points``.
+
+    References
+    ----------
+    No formula: a numerical check of the tables against :func:`equilibrate`.
     """
     from .equilibrium import equilibrate
     from .thermo import mixture_properties
