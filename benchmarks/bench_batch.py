@@ -9,7 +9,7 @@ is timed separately outside quick mode, for the model.
 
 Measured:
 * ``sequential``: one ``run_batch(scheduler="sequential")`` after an in-process warm-up;
-* ``local_2``: cluster start and per-worker warm-up (:class:`replay.batch.BatchWorkerPlugin`)
+* ``local_2``: cluster start and per-worker warm-up (:class:`monitor.batch.BatchWorkerPlugin`)
   timed apart, then ``run_batch`` on it (median of ``repeats`` batches);
 * ``dask_overhead_per_task_s``: a no-op mapped over 200 tasks on the same cluster, wall x
   workers / tasks;
@@ -39,7 +39,7 @@ def _make(folder: Path, n: int, cylinders: int | None) -> list[Path]:
     from monitor.engine.config import load_engine
     from monitor.engine.cylinder import CycleInputs
     from monitor.identify.pressure import fired_start_values
-    from replay.batch import synthetic_recording
+    from monitor.batch import synthetic_recording
 
     cfg = load_engine()
     ncyl = cylinders or cfg.engine.cylinders
@@ -89,7 +89,7 @@ def run(quick: bool = False) -> dict:
     from distributed import Client
 
     from monitor.analysis import analyze_recording
-    from replay import batch as B
+    from monitor import batch as B
 
     repeats = 1
     opts = B.BatchOptions(diagnose=False)

@@ -59,7 +59,7 @@ def _median_time(fn, repeats: int, warm: int = 1) -> float:
 def run(quick: bool = False) -> dict:
     from monitor.engine.config import load_engine
     from monitor.signal import daq as D
-    from replay.daq_import import DaqOptions, analyse_file, analyse_samples, read_daq_table
+    from monitor.daq_import import DaqOptions, analyse_file, analyse_samples, read_daq_table
 
     reps = 3 if quick else 7
     cfg = load_engine(ENGINE)

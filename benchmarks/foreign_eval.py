@@ -175,7 +175,7 @@ def truth_from_key(key: dict, case: dict | None = None) -> dict:
 def run_identify(path: Path) -> dict:
     """``monitor identify --json`` of one recording."""
     from monitor.analysis import analyze_recording
-    from monitor.commands.identify import summary_json
+    from monitor.results import summary_json
 
     return summary_json(analyze_recording(path, source="speed"))
 

@@ -42,7 +42,7 @@ def point_files(blend: str, load: str) -> list[Path]:
 def calibrate(cfg, log=print) -> dict:
     from monitor.realengine.genset import calibrate_record, record_inertia
     from monitor.realengine.speedtrace import mean_pitch_error
-    from replay.daq_import import DaqOptions, analyse_file
+    from monitor.daq_import import DaqOptions, analyse_file
 
     cals, fits = [], []
     for n in SLOW_COAST:
@@ -63,7 +63,7 @@ def run(points: list[tuple[str, str]], out: Path, diagnose: bool = True, figure:
         log=print) -> dict:
     from monitor.engine.config import load_engine
     from monitor.realengine.study import fuel_for, study_point
-    from replay.daq_import import DaqOptions, analyse_file
+    from monitor.daq_import import DaqOptions, analyse_file
 
     t0 = time.perf_counter()
     cfg0 = load_engine(ENGINE)

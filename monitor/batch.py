@@ -2,7 +2,7 @@
 
 Each recording gets the same analysis as the single-file commands:
 :func:`monitor.analysis.analyze_recording` (identification from the crank speed, shaped by
-:func:`monitor.commands.identify.summary_json`) and, unless switched off, the diagnosis
+:func:`monitor.results.summary_json`) and, unless switched off, the diagnosis
 ``monitor.diagnose.run.diagnose_recording`` (imported lazily in the worker; when it cannot be
 imported the record says so and the batch goes on). Identification and diagnosis of one
 recording are two independent tasks, so a cluster balances the long diagnoses against the
@@ -280,7 +280,7 @@ def identify_task(path: str, cycles_per_block: int = 20) -> dict:
         out["size"], out["mtime_ns"] = st.st_size, st.st_mtime_ns
         out["content_key"] = content_key(path)
         from monitor.analysis import NothingIdentifiable, analyze_recording
-        from monitor.commands.identify import summary_json
+        from monitor.results import summary_json
 
         try:
             res = analyze_recording(path, source="speed", cycles_per_block=cycles_per_block)

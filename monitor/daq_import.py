@@ -3,7 +3,7 @@
 Input: text tables (tab / whitespace separated, optionally gzip-compressed ``.gz``), one row
 per sample at ``sample_rate_hz``, 1-based columns (the TU/e genset files: column 1 time,
 then wheel and pressure voltage). Output: one ``crank-monitor/1`` recording
-(/work/shared/RECORDING.md) with ``/engine/config``, ``/bench/operating_point``,
+(docs/recording-format.md) with ``/engine/config``, ``/bench/operating_point``,
 ``/crank/edges`` and ``/cylinder/1/pressure``, as an edge-timer ECU plus an indicating
 system would have produced it. The signal processing is in :mod:`monitor.signal.daq`.
 

@@ -169,3 +169,28 @@ class DiagnosisResult:
                      accepted=f.get("accepted"), residual_rms_before_rad_s=f.get("residual_rms_before_rad_s"),
                      residual_rms_after_rad_s=f.get("residual_rms_after_rad_s"), evidence=f.get("evidence"))
                 for i, f in enumerate(self.findings)]
+
+
+def summary_json(res) -> dict:
+    """The documented JSON shape of ``monitor identify --json`` (and of a batch record's
+    summary) for an ``analysis.AnalysisResult``: engine-level figures plus per-cylinder
+    parameters of the steady fired segment with the most identified cycles
+    (``steady_segment`` is its index in ``segments_fired``, which lists all of them)."""
+    d = public_json(res.to_json())
+    out = {"recording": d["path"], "engine": d["engine"], "compression_ratio": d["compression_ratio"],
+           "compression_ratio_from_cranking": d["cranking"] is not None, "wheel": d["wheel"],
+           "segments": d["segments"], "segments_fired": d["fired"], "problems": d["problems"],
+           "wall_time_s": d["wall_time_s"]}
+    if d["fired"]:
+        i0 = max(range(len(d["fired"])), key=lambda i: (d["fired"][i].get("cycles_identified", d["fired"][i]["cycles"]), -i))
+        f0 = d["fired"][i0]
+        out["steady_segment"] = i0
+        sp = f0.get("speed") or {}
+        out["cylinders"] = sp.get("cylinders", [])
+        out["residual_rms_rad_s"] = sp.get("residual_rms_rad_s")
+        out["iterations"] = sp.get("iterations")
+        if "pressure" in f0:
+            out["pressure"] = f0["pressure"]
+        if "misfires" in f0:
+            out["misfires"] = f0["misfires"]
+    return out

@@ -1,4 +1,4 @@
-"""MCAP recording and replay (profile ``crank-monitor/1``, see /work/shared/RECORDING.md)."""
+"""MCAP recording and replay (profile ``crank-monitor/1``, see docs/recording-format.md)."""
 from replay.mcap_io import (  # noqa: F401
     PROFILE,
     Event,

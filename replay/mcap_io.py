@@ -1,4 +1,4 @@
-"""Write and read MCAP recordings of profile ``crank-monitor/1`` (/work/shared/RECORDING.md).
+"""Write and read MCAP recordings of profile ``crank-monitor/1`` (docs/recording-format.md).
 
 Writer: :class:`RecordingWriter` (a context manager) puts each kind of data on its topic as
 JSON (schema encoding ``jsonschema``), keeps ``log_time`` monotonic and closes the open chunk

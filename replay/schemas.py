@@ -1,6 +1,6 @@
 """JSON schemas (MCAP schema encoding ``jsonschema``) of the ``crank-monitor/1`` topics.
 
-They document each payload of /work/shared/RECORDING.md for other tools (Foxglove, mcap CLI).
+They document each payload of docs/recording-format.md for other tools (Foxglove, mcap CLI).
 The reader does not run a JSON-schema validator: it checks the same constraints by hand in
 :mod:`replay.mcap_io` (faster, and with messages that say what is wrong).
 """

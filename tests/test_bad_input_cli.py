@@ -134,7 +134,7 @@ def test_batch_workers_must_be_positive(tmp_path, capsys):
 
 
 def test_batch_one_missing_path_does_not_abort_the_batch(tmp_path, capsys):
-    import replay.batch as B
+    import monitor.batch as B
 
     seen = {}
 

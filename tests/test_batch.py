@@ -1,4 +1,4 @@
-"""Batch re-analysis (replay/batch.py, ``monitor batch``).
+"""Batch re-analysis (monitor/batch.py, ``monitor batch``).
 
 The recordings are short fired runs of a 1-cylinder variant of the reference engine whose
 crank speed is the project's own model at the speed fit's start values (so each fit takes a
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from replay import batch as B
+from monitor import batch as B
 
 OPS = [  # speed_rpm, ignition_deg_btdc (each recording reports its model's balancing load torque)
     (2500.0, 30.0),
@@ -188,7 +188,7 @@ def test_parse_scheduler(monkeypatch):
 
 def test_sequential_table_and_records(recs, seq):
     from monitor.analysis import analyze_recording
-    from monitor.commands.identify import summary_json
+    from monitor.results import summary_json
 
     d, truth = recs
     rep, rows = seq

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from monitor.engine.config import load_engine
-from replay.daq_import import DaqOptions, analyse_file, import_daq
+from monitor.daq_import import DaqOptions, analyse_file, import_daq
 from replay.mcap_io import read_recording
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "tue-genset"

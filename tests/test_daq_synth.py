@@ -18,7 +18,7 @@ from scipy.special import erf
 
 from monitor.engine.config import load_engine
 from monitor.signal import daq as D
-from replay.daq_import import (DaqImportError, DaqOptions, analyse_samples, import_daq, read_daq_table)
+from monitor.daq_import import (DaqImportError, DaqOptions, analyse_samples, import_daq, read_daq_table)
 from replay.mcap_io import read_recording
 
 ENGINE = Path(__file__).resolve().parents[1] / "monitor" / "engine" / "data" / "genset_gx200.toml"
@@ -437,7 +437,7 @@ def test_import_fired_then_motored_operating_points(tmp_path, cfg):
     modes = [c.mode for c in fi.cycles]
     k = modes.index("motored")
     assert k >= 1 and all(m == "fired" for m in modes[:k]) and all(m == "motored" for m in modes[k:])
-    from replay.daq_import import write_recording
+    from monitor.daq_import import write_recording
 
     write_recording(tmp_path / "fm.mcap", cfg, [fi], DaqOptions())
     rec = read_recording(tmp_path / "fm.mcap")
@@ -534,7 +534,7 @@ def test_glitch_splits_the_record_into_runs(tmp_path, cfg):
     error), the record is written as two runs with a counter jump between them, no
     pressure cycle spans the bad revolution, and the signal chain re-syncs after it."""
     from monitor.signal.chain import SignalChain, SignalOptions
-    from replay.daq_import import write_recording
+    from monitor.daq_import import write_recording
 
     s = Synth(rpm=1500.0, comp_parity=1, tdc_deg=cfg.wheel.first_tooth_to_tdc1_deg)
     n = 100000

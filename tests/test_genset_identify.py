@@ -232,7 +232,7 @@ def test_gas_work_closed_form(cfg):
 
 def _records(cfg, names):
     from monitor.realengine.genset import calibrate_record, record_inertia
-    from replay.daq_import import DaqOptions, analyse_file
+    from monitor.daq_import import DaqOptions, analyse_file
 
     out = {}
     for n in names:

@@ -41,7 +41,7 @@ def test_the_records_of_one_load_point_are_one_phase_and_diagnosable(tmp_path):
     # diagnose exited 1 (it needs two blocks)
     from monitor.analysis import analyze_recording
     from monitor.cli import main
-    from monitor.commands.identify import summary_json
+    from monitor.results import summary_json
 
     files = gp.record_files("E0-HalfLoad")
     out = tmp_path / "half.mcap"

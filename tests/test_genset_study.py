@@ -121,7 +121,7 @@ def calibration(cfg):
 
 def _records(cfg, blend, load, gain):
     from benchmarks.genset_study import point_files
-    from replay.daq_import import DaqOptions, analyse_file
+    from monitor.daq_import import DaqOptions, analyse_file
 
     return [analyse_file(f, cfg, DaqOptions(pressure_gain_bar_per_v=gain)) for f in point_files(blend, load)]
 

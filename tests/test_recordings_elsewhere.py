@@ -102,7 +102,7 @@ def test_nothing_identifiable_is_an_error_that_says_why(cfg, tmp_path):
 
 
 def test_top_level_result_is_the_steady_segment_with_mfb_angles(cfg, short_cranking_events, tmp_path):
-    from monitor.commands.identify import summary_json
+    from monitor.results import summary_json
 
     path = tmp_path / "short.mcap"
     write_recording(path, short_cranking_events)
@@ -247,7 +247,7 @@ def test_identify_source_pressure_without_pressure_exits_1(short_cranking_events
 def test_lost_edges_are_reported_in_the_result(cfg, short_cranking_events, tmp_path):
     from dataclasses import replace as dc_replace
 
-    from monitor.commands.identify import summary_json
+    from monitor.results import summary_json
     from monitor.signal.types import EdgeBatch
 
     # drop 30 edges from one fired batch: the chain resynchronises, the result must say so
@@ -298,7 +298,7 @@ def indicated_events(cfg):
 
 def test_wheel_orders_left_out_while_firing_come_from_the_pressure_channel(cfg, indicated_events, tmp_path):
     # before: orders 2 and 4 stayed uncorrected and MFB50 was wheel-limited
-    from monitor.commands.identify import summary_json
+    from monitor.results import summary_json
 
     path = tmp_path / "indicated.mcap"
     write_recording(path, indicated_events)
@@ -393,7 +393,7 @@ def test_closed_heat_transfer_correlation_is_an_engine_file_choice(cfg):
 
 
 def test_batch_takes_cycles_per_block_and_reports_why_nothing_was_fitted(cfg, tmp_path):
-    import replay.batch as B
+    import monitor.batch as B
 
     with pytest.raises(B.BatchInputError, match="cycles_per_block"):
         B.BatchOptions(cycles_per_block=0)

@@ -42,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def expand_each(items: list[str]) -> tuple[list, dict[str, str]]:
     """The recordings each item names, and the items that name none (item -> why): one
     missing path is reported, the rest of the batch still runs."""
-    from replay.batch import BatchInputError, expand_inputs
+    from monitor.batch import BatchInputError, expand_inputs
 
     paths, missing = [], {}
     for item in items:
@@ -54,7 +54,7 @@ def expand_each(items: list[str]) -> tuple[list, dict[str, str]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from replay.batch import BatchError, BatchOptions, run_batch
+    from monitor.batch import BatchError, BatchOptions, run_batch
 
     recordings, missing = expand_each(list(args.recordings))
     for item, why in missing.items():

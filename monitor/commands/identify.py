@@ -29,34 +29,9 @@ def _block_cycles(text: str) -> int:
     return n
 
 
-def summary_json(res) -> dict:
-    """The documented JSON shape: engine-level figures plus per-cylinder parameters of the
-    steady fired segment with the most identified cycles (``steady_segment`` is its index in
-    ``segments_fired``, which lists all of them)."""
-    from monitor.results import public_json
-
-    d = public_json(res.to_json())
-    out = {"recording": d["path"], "engine": d["engine"], "compression_ratio": d["compression_ratio"],
-           "compression_ratio_from_cranking": d["cranking"] is not None, "wheel": d["wheel"],
-           "segments": d["segments"], "segments_fired": d["fired"], "problems": d["problems"],
-           "wall_time_s": d["wall_time_s"]}
-    if d["fired"]:
-        i0 = max(range(len(d["fired"])), key=lambda i: (d["fired"][i].get("cycles_identified", d["fired"][i]["cycles"]), -i))
-        f0 = d["fired"][i0]
-        out["steady_segment"] = i0
-        sp = f0.get("speed") or {}
-        out["cylinders"] = sp.get("cylinders", [])
-        out["residual_rms_rad_s"] = sp.get("residual_rms_rad_s")
-        out["iterations"] = sp.get("iterations")
-        if "pressure" in f0:
-            out["pressure"] = f0["pressure"]
-        if "misfires" in f0:
-            out["misfires"] = f0["misfires"]
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     from monitor.analysis import analyze_recording
+    from monitor.results import summary_json
 
     def progress(stage, frac):
         if not args.json:

@@ -1,12 +1,12 @@
 """``monitor import-daq``: raw sampled wheel / pressure voltages -> a ``crank-monitor/1`` recording.
 
-Example (the TU/e genset, Group 14 layout: column 1 time, 2 wheel, 3 pressure)::
+Example (a file of the TU/e genset's Group 14 layout: column 1 time, 2 wheel, 3 pressure)::
 
-    monitor import-daq ../shared/data/tue-genset/Group\\ 14/EngineOff/ENGINEOFF3.txt.gz \\
+    monitor import-daq ENGINEOFF3.txt.gz \\
         --sample-rate-hz 100000 --wheel-column 2 --pressure-column 3 \\
         --engine monitor/engine/data/genset_gx200.toml --out engineoff3.mcap
 
-Several files are concatenated in order into one recording (see replay/daq_import.py).
+Several files are concatenated in order into one recording (see monitor/daq_import.py).
 """
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _options(args: argparse.Namespace, gain: float):
-    from replay.daq_import import DaqImportError, DaqOptions
+    from monitor.daq_import import DaqImportError, DaqOptions
 
     if args.fixed_level and args.threshold_v is None:
         raise ValueError("--fixed-level needs --threshold-v (the level the edges are timed at)")
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
 
     from monitor.commands import check_output_file
     from monitor.engine.config import load_engine
-    from replay.daq_import import DEFAULT_GAIN_BAR_PER_V, import_daq
+    from monitor.daq_import import DEFAULT_GAIN_BAR_PER_V, import_daq
 
     if args.engine:
         cfg = load_engine(args.engine)

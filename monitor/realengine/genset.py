@@ -1,6 +1,6 @@
 """Glue between an imported DAQ record and the calibrations (pure: works on the analysed record).
 
-``record`` is the analysis of one DAQ file (:class:`replay.daq_import.FileImport`, imported
+``record`` is the analysis of one DAQ file (:class:`monitor.daq_import.FileImport`, imported
 with ``keep_signals=True`` for the inertia): its tooth track, angle maps, cycles (raw
 pressure voltage on the ATDC grid, mode, speed) and sample rate. The functions here only
 read those attributes, so this package does not depend on the I/O layer.

@@ -93,7 +93,7 @@ def interval_trace(records, pitch_error: np.ndarray | None = None, *, mode: str 
                    tdc_shift_deg: float = 0.0) -> IntervalTrace:
     """Per-cycle interval speeds of the ``mode`` cycles of several imported records.
 
-    ``records``: :class:`replay.daq_import.FileImport` (their track, maps and cycles);
+    ``records``: :class:`monitor.daq_import.FileImport` (their track, maps and cycles);
     ``pitch_error``: per first tooth (see :func:`mean_pitch_error`; teeth without a value,
     NaN, are taken as exact), None = uncorrected; ``tdc_shift_deg``: the importer's TDC angle
     minus the true one (0 when the engine file's tooth angle is right). Only complete cycles

@@ -29,7 +29,7 @@ POINTS = ["E0-FullLoad-record1"] + [f"{f}-{ld}" for f in ("E0", "E5", "E10", "E1
 
 def _identify(path: Path) -> dict:
     from monitor.analysis import analyze_recording
-    from monitor.commands.identify import summary_json
+    from monitor.results import summary_json
 
     t0 = time.perf_counter()
     d = summary_json(analyze_recording(path, source="pressure"))
