@@ -51,31 +51,37 @@ class EngineTable:
 
     @property
     def bore_m(self) -> float:
+        """Cylinder bore, in metres."""
         return self.bore_mm * 1e-3
 
     @property
     def stroke_m(self) -> float:
+        """Stroke, in metres."""
         return self.stroke_mm * 1e-3
 
     @property
     def crank_radius_m(self) -> float:
+        """Crank radius (half the stroke), in metres."""
         return 0.5 * self.stroke_mm * 1e-3
 
     @property
     def conrod_m(self) -> float:
+        """Connecting-rod length (big-end to small-end centres), in metres."""
         return self.conrod_mm * 1e-3
 
     @property
     def piston_area_m2(self) -> float:
+        """Piston crown area pi B^2 / 4, in square metres."""
         return math.pi * 0.25 * self.bore_m**2
 
     @property
     def displacement_m3(self) -> float:
-        """Swept volume of one cylinder."""
+        """Swept volume of one cylinder, in cubic metres."""
         return self.piston_area_m2 * self.stroke_m
 
     @property
     def clearance_volume_m3(self) -> float:
+        """Clearance volume V_h / (compression ratio - 1), in cubic metres."""
         return self.displacement_m3 / (self.compression_ratio - 1.0)
 
 
@@ -110,6 +116,7 @@ class InertiaTable:
 
     @property
     def rotating_total_kgm2(self) -> float:
+        """Crankshaft + flywheel + shaft + dynamometer inertia, in kilogram square metres."""
         return self.crankshaft + self.flywheel + self.shaft + self.dynamometer
 
 
@@ -153,14 +160,17 @@ class WallsTable:
 
     @property
     def piston_k(self) -> float:
+        """Piston wall temperature, in kelvin."""
         return self.piston_c + 273.15
 
     @property
     def liner_k(self) -> float:
+        """Liner wall temperature, in kelvin."""
         return self.liner_c + 273.15
 
     @property
     def head_k(self) -> float:
+        """Cylinder-head wall temperature, in kelvin."""
         return self.head_c + 273.15
 
 
@@ -277,7 +287,23 @@ class EngineConfig:
     source: str = "<defaults>"
 
     def replace(self, **tables: Any) -> "EngineConfig":
-        """A copy with some fields of some tables changed: ``cfg.replace(engine={"compression_ratio": 9.0})``."""
+        """A copy with some fields of some tables changed: ``cfg.replace(engine={"compression_ratio": 9.0})``.
+
+        Parameters
+        ----------
+        **tables : dict
+            Table name to {key: new value}; keys and units as in the engine file.
+
+        Returns
+        -------
+        EngineConfig
+            The validated copy.
+
+        Raises
+        ------
+        EngineConfigError
+            For an unknown table or key, or a non-physical result.
+        """
         changes = {}
         for tname, values in tables.items():
             if tname not in _TABLES:
@@ -294,7 +320,13 @@ class EngineConfig:
         return cfg
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        """The engine tables as plain JSON-able dicts (the `/engine/config` payload)."""
+        """The engine tables as plain JSON-able dicts (the `/engine/config` payload).
+
+        Returns
+        -------
+        dict of str to dict
+            Table name to {key: value}, keys and units as in the engine file.
+        """
         out: dict[str, dict[str, Any]] = {}
         for tname in _TABLES:
             t = getattr(self, tname)
@@ -523,7 +555,26 @@ def _check_physics(cfg: EngineConfig) -> None:
 
 
 def engine_from_dict(raw: dict[str, Any], source: str = "<dict>") -> EngineConfig:
-    """Build an :class:`EngineConfig` from parsed TOML/JSON tables; absent keys take defaults."""
+    """Build an :class:`EngineConfig` from parsed TOML/JSON tables; absent keys take defaults.
+
+    Parameters
+    ----------
+    raw : dict
+        Table name to {key: value}, keys (with their units in the name) as in the engine
+        file.
+    source : str, optional
+        Where the tables came from, for messages; default ``"<dict>"``.
+
+    Returns
+    -------
+    EngineConfig
+        The validated engine description.
+
+    Raises
+    ------
+    EngineConfigError
+        Naming the key path of the first bad value.
+    """
     if not isinstance(raw, dict):
         raise EngineConfigError("<root>", f"expected a table of tables, got {type(raw).__name__}")
     tables = {}
@@ -537,7 +588,24 @@ def engine_from_dict(raw: dict[str, Any], source: str = "<dict>") -> EngineConfi
 
 
 def load_engine(path: str | Path | None = None) -> EngineConfig:
-    """Load an engine TOML; ``None`` loads the shipped reference engine (DMB M202PB13)."""
+    """Load an engine TOML; ``None`` loads the shipped reference engine (DMB M202PB13).
+
+    Parameters
+    ----------
+    path : str, pathlib.Path or None, optional
+        Engine file to read; default the shipped reference engine.
+
+    Returns
+    -------
+    EngineConfig
+        The validated engine description.
+
+    Raises
+    ------
+    EngineConfigError
+        If the file cannot be read, is not TOML, has no ``[engine]`` table or holds a bad
+        value.
+    """
     if path is None:
         text = resources.files("monitor.engine").joinpath("data", DEFAULT_ENGINE_NAME).read_text("utf-8")
         source = f"<package>/{DEFAULT_ENGINE_NAME}"
@@ -572,4 +640,11 @@ ENGINE_GEOMETRY_KEYS = ("cylinders", "bore_mm", "stroke_mm", "conrod_mm", "compr
 
 
 def default_engine() -> EngineConfig:
+    """The shipped reference engine (DMB M202PB13), as :func:`load_engine` with no path.
+
+    Returns
+    -------
+    EngineConfig
+        The reference engine description.
+    """
     return load_engine(None)

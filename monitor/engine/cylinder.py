@@ -496,6 +496,17 @@ class CycleInputs:
     combustion_efficiency: float | None = None
 
     def validate(self) -> None:
+        """Check the operating point and combustion inputs against their plausible ranges.
+
+        Returns
+        -------
+        None
+
+        Raises
+        ------
+        ValueError
+            Naming the first field out of range.
+        """
         checks = [
             (50.0 <= self.speed_rpm <= 10000.0, f"speed_rpm must be in [50, 10000], got {self.speed_rpm}"),
             (1e4 <= self.intake_pressure_pa <= 4e5, f"intake_pressure_pa must be in [1e4, 4e5], got {self.intake_pressure_pa}"),
@@ -565,6 +576,14 @@ class CycleResult:
     wall_time_s: float = 0.0
 
     def summary(self) -> dict:
+        """The scalar results of the cycle (IMEP, peak pressure, burn angles, masses, inputs).
+
+        Returns
+        -------
+        dict
+            Field name to value, in the units of the field names (Pa, deg, kg; dimensionless
+            otherwise).
+        """
         keys = ["imep_gross_pa", "imep_net_pa", "pmep_pa", "pmax_pa", "pmax_deg_atdc", "mfb10_deg_atdc",
                 "mfb50_deg_atdc", "mfb90_deg_atdc", "trapped_mass_kg", "residual_fraction", "fuel_mass_kg",
                 "form_factor", "duration_deg", "soc_deg_atdc", "cf_heat", "compression_ratio", "cycles",
@@ -588,6 +607,18 @@ class CycleModel:
         self._last_ivc: dict[tuple, np.ndarray] = {}
 
     def tables(self, lambda_: float):
+        """Gas-property tables for one lambda (built once per lambda and cached on the model).
+
+        Parameters
+        ----------
+        lambda_ : float
+            Air-fuel equivalence ratio (dimensionless), rounded to 6 decimals for the cache.
+
+        Returns
+        -------
+        GasTables
+            The tables of :func:`monitor.engine.properties.build_gas_tables`.
+        """
         key = round(float(lambda_), 6)
         if key not in self._tables:
             self._tables[key] = build_gas_tables(self.cfg.fuel, key)
@@ -639,12 +670,44 @@ class CycleModel:
         return par
 
     def combustion_efficiency(self, inp: CycleInputs) -> float:
-        """The combustion efficiency of this cycle: the input's, else the engine file's."""
+        """The combustion efficiency of this cycle: the input's, else the engine file's.
+
+        Parameters
+        ----------
+        inp : CycleInputs
+            The cycle inputs.
+
+        Returns
+        -------
+        float
+            Fraction of the trapped charge that burns (dimensionless).
+        """
         eta = inp.combustion_efficiency
         return float(self.cfg.model.combustion_efficiency if eta is None else eta)
 
     def initial_ivc_state(self, inp: CycleInputs, geom: Geometry, tab, residual_fraction: float = 0.05,
                           temperature_k: float | None = None) -> np.ndarray:
+        """A first guess of the state at intake valve closing, before the cycle is made periodic.
+
+        Parameters
+        ----------
+        inp : CycleInputs
+            The cycle inputs (intake pressure and temperature).
+        geom : Geometry
+            Cylinder geometry.
+        tab : GasTables
+            Gas-property tables of the cycle's lambda.
+        residual_fraction : float, optional
+            Residual-gas mass fraction (dimensionless), default 0.05.
+        temperature_k : float or None, optional
+            Charge temperature, in kelvin; default the intake temperature + 40 K.
+
+        Returns
+        -------
+        numpy.ndarray
+            State vector (length ``N_STATE``): unburned mass [kg] from the ideal-gas law at the
+            intake pressure, temperature [K] and residual fraction; the other entries 0.
+        """
         y = np.zeros(N_STATE)
         ivc = self.cfg.valves.intake_close_deg
         v = geom.clearance_volume_m3 + geom.piston_area_m2 * _piston_s(ivc, geom)
@@ -670,7 +733,48 @@ class CycleModel:
         return soc, dur, m
 
     def run(self, inp: CycleInputs, ivc_state: np.ndarray | None = None) -> CycleResult:
-        """Simulate until the IVC state is periodic (or ``max_cycles``); returns the last cycle."""
+        """Simulate until the IVC state is periodic (or ``max_cycles``); returns the last cycle.
+
+        Parameters
+        ----------
+        inp : CycleInputs
+            Operating point and combustion parameters.
+        ivc_state : numpy.ndarray or None, optional
+            State at intake valve closing to start from; default the last periodic state of
+            the same operating point, else :meth:`initial_ivc_state`.
+
+        Returns
+        -------
+        CycleResult
+            Pressure [Pa], temperatures [K], volume [m^3], burn and heat rates [J/deg] on
+            0..719 deg after firing TDC, IMEP [Pa], burn angles [deg] and the energy balance.
+
+        Raises
+        ------
+        ValueError
+            For inputs out of range or combustion that ends after exhaust valve opening.
+
+        References
+        ----------
+        .. [1] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+               analysis of the instantaneous crankshaft angular speed", Thermal Science,
+               DOI 10.2298/TSCI120907006P, eqs. 1-9.
+        .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+               1988, ch. 9 and 14 (two-zone SI cycle models).
+        .. [3] I. I. Wiebe (Vibe), 1962, the Wiebe burn law, as given in Heywood 1988, ch. 9.
+        .. [4] G. Woschni, "A Universally Applicable Equation for the Instantaneous Heat Transfer
+               Coefficient in the Internal Combustion Engine", SAE 670931, 1967.
+        .. [5] J. Chang, O. Güralp, Z. Filipi, D. Assanis, T.-W. Kuo, P. Najt, R. Rask, "New Heat
+               Transfer Correlation for an HCCI Engine Derived from Measurements of Instantaneous
+               Surface Heat Flux", SAE 2004-01-2996, 2004.
+        .. [6] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+               Equilibrium Combustion Products with Some Applications to I.C. Engines",
+               SAE 750468, 1975.
+        .. [7] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+               Thermodynamic Properties of Individual Species",
+               NASA/TP-2002-211556, 2002.
+        .. [8] J. A. Gatowski et al., crevice model, SAE 841359, 1984.
+        """
         t_wall = time.perf_counter()
         inp.validate()
         cfg, opt = self.cfg, self.options
@@ -870,6 +974,58 @@ def _parabolic_peak(y: np.ndarray, i: int) -> tuple[float, float]:
 
 def simulate_cycle(cfg: EngineConfig, inputs: CycleInputs | None = None, options: ModelOptions | None = None,
                    **kwargs) -> CycleResult:
-    """Convenience: one periodic cycle of one cylinder. ``kwargs`` build ``CycleInputs``."""
+    """Convenience: one periodic cycle of one cylinder. ``kwargs`` build ``CycleInputs``.
+
+    Zero-dimensional two-zone SI cycle (see the module docstring): fixed-step Runge-Kutta
+    in crank angle over 720 deg, repeated until the state at intake valve closing is
+    periodic.
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine.
+    inputs : CycleInputs or None, optional
+        Operating point and combustion parameters; default built from ``kwargs``.
+    options : ModelOptions or None, optional
+        Numerical and physical switches; default :class:`ModelOptions`.
+    **kwargs
+        Fields of :class:`CycleInputs` (e.g. ``speed_rpm``, ``intake_pressure_pa``) when
+        ``inputs`` is None.
+
+    Returns
+    -------
+    CycleResult
+        The last simulated cycle (SI units; angles in degrees).
+
+    Notes
+    -----
+    Derived here: the burn rate acts on the mass still unburned,
+    dm_b/dtheta = m_u (dx_b/dtheta) / (1 - x_b), equal to m_c dx_b/dtheta without crevice
+    flow; the split of the wall heat between the zones by volume share and the routing of
+    crevice outflow are modelling choices. The Chang constant is uncertain ([U], see
+    :func:`monitor.engine.heat_transfer.chang_htc_w_m2k`), and so are the Bonatesta and
+    Lindström start values of the Wiebe parameters.
+
+    References
+    ----------
+    .. [1] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P, eqs. 1-9.
+    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 9 and 14 (two-zone SI cycle models).
+    .. [3] I. I. Wiebe (Vibe), 1962, the Wiebe burn law, as given in Heywood 1988, ch. 9.
+    .. [4] G. Woschni, "A Universally Applicable Equation for the Instantaneous Heat Transfer
+           Coefficient in the Internal Combustion Engine", SAE 670931, 1967.
+    .. [5] J. Chang, O. Güralp, Z. Filipi, D. Assanis, T.-W. Kuo, P. Najt, R. Rask, "New Heat
+           Transfer Correlation for an HCCI Engine Derived from Measurements of Instantaneous
+           Surface Heat Flux", SAE 2004-01-2996, 2004.
+    .. [6] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
+           Equilibrium Combustion Products with Some Applications to I.C. Engines",
+           SAE 750468, 1975.
+    .. [7] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
+           Thermodynamic Properties of Individual Species",
+           NASA/TP-2002-211556, 2002.
+    .. [8] J. A. Gatowski et al., crevice model, SAE 841359, 1984.
+    """
     inp = inputs or CycleInputs(**kwargs)
     return CycleModel(cfg, options).run(inp)
