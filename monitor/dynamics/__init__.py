@@ -13,7 +13,19 @@ from .torque import PressureTraceError, gas_torque, gas_torque_per_cylinder, pha
 
 
 def plot_friction_png(*args, **kwargs):
-    """See :func:`monitor.dynamics.plot.plot_friction_png` (imports matplotlib on first use)."""
+    """See :func:`monitor.dynamics.plot.plot_friction_png` (imports matplotlib on first use).
+
+    Parameters
+    ----------
+    *args, **kwargs
+        Passed on to :func:`monitor.dynamics.plot.plot_friction_png` (result, path, title,
+        dpi).
+
+    Returns
+    -------
+    pathlib.Path
+        The PNG path written.
+    """
     from .plot import plot_friction_png as _plot
 
     return _plot(*args, **kwargs)

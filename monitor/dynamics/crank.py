@@ -70,6 +70,30 @@ class CrankModel:
     @classmethod
     def build(cls, cfg: EngineConfig, n_samples: int = 720,
               crankcase_pressure_pa: float = DEFAULT_CRANKCASE_PRESSURE_PA) -> "CrankModel":
+        """Prepare the crank train on a grid of ``n_samples`` nodes over 720 deg.
+
+        Parameters
+        ----------
+        cfg : EngineConfig
+            The engine.
+        n_samples : int, optional
+            Nodes per cycle (>= 72), default 720 (1 deg).
+        crankcase_pressure_pa : float, optional
+            Crankcase pressure, in pascals (>= 0); default 1e5.
+
+        Returns
+        -------
+        CrankModel
+            Inertia J(phi) [kg m^2] and dJ/dphi [kg m^2/rad], friction parameters, kinematics,
+            cam contacts and gas-torque levers A_p s' [m^3] on the grid.
+
+        Raises
+        ------
+        TypeError
+            If ``cfg`` is not an EngineConfig.
+        DynamicsError
+            For a bad grid size or crankcase pressure.
+        """
         if not isinstance(cfg, EngineConfig):
             raise TypeError(f"expected an EngineConfig, got {type(cfg).__name__}")
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 72:
@@ -93,6 +117,7 @@ class CrankModel:
 
     @property
     def step_rad(self) -> float:
+        """Grid step 4 pi / n_samples, in radians."""
         return 4.0 * math.pi / self.n_samples
 
 
@@ -135,9 +160,19 @@ class CrankResult:
 
     @property
     def kinetic_energy_j(self) -> np.ndarray:
+        """Kinetic energy 1/2 J(phi) omega^2 of the rigid train at each node, in joules."""
         return 0.5 * self.inertia_kgm2 * self.omega_rad_s**2
 
     def to_json(self) -> dict:
+        """The scalar results and the speed trace as JSON-able values.
+
+        Returns
+        -------
+        dict
+            Crank angle [deg] and omega [rad/s] lists, mean speed [rpm], load torque [N m], drift
+            [rad/s per cycle], FMEP, IMEP and BMEP [Pa], friction model, mode and the relative
+            peak-to-peak speed fluctuation.
+        """
         return {
             "crank_angle_deg": self.crank_angle_deg.tolist(),
             "omega_rad_s": self.omega_rad_s.tolist(),
@@ -160,7 +195,38 @@ class CrankResult:
 
 @njit(cache=True, nogil=True)
 def energy_to_omega(de, j, h, t_target, e_init):
-    """E_0 with h * trapz(1/omega) = t_target, omega_k = sqrt(2 (E_0 + dE_k)/J_k); returns E_0."""
+    """E_0 with h * trapz(1/omega) = t_target, omega_k = sqrt(2 (E_0 + dE_k)/J_k); returns E_0.
+
+    Newton iteration on E_0 (kept above the floor -min dE_k where omega would vanish).
+
+    Parameters
+    ----------
+    de : numpy.ndarray
+        Kinetic-energy change from node 0, dE_k, in joules (length n + 1).
+    j : numpy.ndarray
+        Inertia J(phi_k), in kilogram square metres (length n; node n uses node 0).
+    h : float
+        Grid step, in radians.
+    t_target : float
+        Cycle time to reach, in seconds.
+    e_init : float
+        Starting value of E_0, in joules.
+
+    Returns
+    -------
+    float
+        Kinetic energy at node 0, E_0, in joules.
+
+    References
+    ----------
+    Derived here: the energy form d/dphi (1/2 J omega^2) = T of the equation of motion
+    (paper eq. 15; the identity was verified symbolically) fixes omega up to E_0, which the
+    mean-speed condition determines.
+
+    .. [1] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P, eq. 15.
+    """
     n1 = de.shape[0]
     n = j.shape[0]
     de_min = de[0]
@@ -305,6 +371,60 @@ def simulate_crank(cfg: EngineConfig | CrankModel, pressures_pa, speed_rpm: floa
     ``friction_model``: "detailed" (angle resolved, by group), "chen_flynn" (constant mean
     torque) or "none". ``friction_scales``: {group: factor} overriding ``cfg.friction.*_scale``
     (groups ring, skirt, bearing, valvetrain, aux; "chen_flynn" for the mean-value model).
+
+    Parameters
+    ----------
+    cfg : EngineConfig or CrankModel
+        The engine, or a prepared crank model.
+    pressures_pa : array_like or list of array_like
+        Cylinder pressures, in pascals, each on its own grid (0 = its firing TDC).
+    speed_rpm : float
+        Cycle-mean crank speed, in revolutions per minute.
+    load_torque_nm : float or None, optional
+        Load torque, in newton metres; None for the periodic steady state.
+    drive_torque_nm : float or None, optional
+        Driving torque of starter or dynamometer, in newton metres (= -load).
+    friction_model : {"detailed", "chen_flynn", "none"}, optional
+        Friction model; default "detailed".
+    friction_scales : dict or None, optional
+        Group name to scale factor (dimensionless, >= 0).
+    mode : {"fired", "motored", "cranking"}, optional
+        Operating mode (labels the result; the equations are the same).
+    crankcase_pressure_pa : float or None, optional
+        Crankcase pressure, in pascals; default 1e5 (or the CrankModel's).
+    tol : float, optional
+        Relative change of omega that ends the friction/speed iteration, default 1e-8.
+    max_iter : int, optional
+        Maximum number of friction passes, default 50.
+
+    Returns
+    -------
+    CrankResult
+        omega [rad/s] on the grid, load torque [N m], gas and friction torques [N m] (by
+        group), J and dJ/dphi, FMEP, IMEP and BMEP [Pa], iterations.
+
+    Raises
+    ------
+    DynamicsError
+        For bad inputs, a non-converging friction iteration (near a stall) or a speed that
+        becomes non-positive.
+
+    Notes
+    -----
+    Energy form of the one-degree-of-freedom equation of motion,
+    d/dphi (1/2 J(phi) omega^2) = T_G - T_F - T_L, integrated with the trapezoid rule; the
+    form was verified symbolically (derived here from Lagrange's equation). The periodic
+    load torque and the mean-speed condition on E_0 are the project's choices. The
+    Chen-Flynn constants are uncertain ([U], see
+    :func:`monitor.dynamics.friction.chen_flynn_fmep_pa`).
+
+    References
+    ----------
+    .. [1] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P, eq. 15.
+    .. [2] K. E. Hafner, H. Maass, "Die Verbrennungskraftmaschine, Neue Folge", Springer,
+           1984/1985 (dynamically equivalent crank train).
     """
     if mode not in MODES:
         raise DynamicsError(f"mode must be one of {MODES}, got {mode!r}")
@@ -469,6 +589,20 @@ def wheel_edge_angles_deg(cfg: EngineConfig) -> np.ndarray:
     Tooth j of a revolution (j = 0 the first tooth after the gap) has its edge at
     -first_tooth_to_tdc1_deg + j 360/teeth (+360 for the second revolution); the
     ``missing`` positions before the first tooth carry no edge.
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (``cfg.wheel``: teeth, missing teeth, first tooth to TDC 1).
+
+    Returns
+    -------
+    numpy.ndarray
+        Edge angles of a nominal (error-free) wheel, in degrees, sorted.
+
+    References
+    ----------
+    No formula: the nominal wheel geometry of the engine file (a convention of the project).
     """
     w = cfg.wheel
     pitch = 360.0 / w.teeth
@@ -489,6 +623,36 @@ def tooth_times_s(result: CrankResult | tuple, edge_angles_deg, *, n_cycles: int
     linear (the trapezoid rule). Over a whole cycle both give the same cycle time.
     ``edge_angles_deg``: angles in [0, 720), increasing; for ``n_cycles`` > 1 the cycle repeats
     (only for a periodic trace: drift below 1e-9 relative). Returns n_cycles * len(edges) times.
+
+    Parameters
+    ----------
+    result : CrankResult or tuple
+        The crank speed over one cycle, omega in radians per second on a grid in degrees.
+    edge_angles_deg : array_like
+        Crank angles of the tooth edges, in degrees, strictly increasing in [0, 720).
+    n_cycles : int, optional
+        Number of cycles to repeat (periodic traces only), default 1.
+    t0_s : float, optional
+        Time at crank angle 0 of the first cycle, in seconds; default 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        Passing times, in seconds, length n_cycles * len(edge_angles_deg).
+
+    Raises
+    ------
+    DynamicsError
+        For a bad trace, bad edge angles or a non-periodic trace with n_cycles > 1.
+
+    References
+    ----------
+    Derived here: the time integral of 1/omega with the slopes of the equation of motion
+    (paper eq. 15).
+
+    .. [1] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P, eq. 15.
     """
     slopes = None
     if isinstance(result, CrankResult):

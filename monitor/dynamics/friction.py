@@ -115,7 +115,39 @@ class FrictionModelError(ValueError):
 
 
 def vogel_viscosity_pa_s(temperature_c: float, a_pa_s: float, b_c: float, c_c: float) -> float:
-    """Vogel equation mu = A exp(B/(T + C)), T in degC [M]."""
+    """Vogel equation mu = A exp(B/(T + C)), T in degC [M].
+
+    Parameters
+    ----------
+    temperature_c : float
+        Oil temperature, in degrees Celsius.
+    a_pa_s : float
+        Vogel coefficient A, in pascal seconds.
+    b_c : float
+        Vogel coefficient B, in degrees Celsius (kelvin).
+    c_c : float
+        Vogel coefficient C, in degrees Celsius; T + C must be > 0.
+
+    Returns
+    -------
+    float
+        Dynamic viscosity, in pascal seconds.
+
+    Raises
+    ------
+    FrictionModelError
+        If T + C <= 0.
+
+    Notes
+    -----
+    The coefficients depend on the oil grade; the defaults of the engine file are a fit of
+    an SAE 10W-40 (13.7 cSt at 100 degC), not a measurement on the reference engine.
+
+    References
+    ----------
+    .. [1] H. Vogel, "Das Temperaturabhängigkeitsgesetz der Viskosität von Flüssigkeiten",
+           Physikalische Zeitschrift 22, 1921 (citation from memory).
+    """
     if not temperature_c + c_c > 0.0:
         raise FrictionModelError(
             f"Vogel viscosity needs T + C > 0, got T = {temperature_c} degC, C = {c_c} degC")
@@ -127,7 +159,34 @@ def vogel_viscosity_pa_s(temperature_c: float, a_pa_s: float, b_c: float, c_c: f
 # --------------------------------------------------------------------------------------
 
 def ocvirk_load_factor(eps: float) -> float:
-    """W c^2/(mu omega R L^3) * 4 = eps/(1-eps^2)^2 sqrt(pi^2 (1-eps^2) + 16 eps^2)."""
+    """W c^2/(mu omega R L^3) * 4 = eps/(1-eps^2)^2 sqrt(pi^2 (1-eps^2) + 16 eps^2).
+
+    Parameters
+    ----------
+    eps : float
+        Eccentricity ratio e / c, in [0, 1) (dimensionless).
+
+    Returns
+    -------
+    float
+        Dimensionless load capacity of the short bearing.
+
+    Raises
+    ------
+    ValueError
+        If ``eps`` is outside [0, 1).
+
+    Notes
+    -----
+    The closed forms were verified by numerical integration of the short-bearing pressure
+    and cross-checked with a published table (eps = 0.5: W c^2/(mu Omega R L^3) = 0.750381,
+    psi = 53.68 deg). The citation of Ocvirk's report is from memory, not re-read.
+
+    References
+    ----------
+    .. [1] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+           1952.
+    """
     if not 0.0 <= eps < 1.0:
         raise ValueError(f"eccentricity ratio must be in [0, 1), got {eps}")
     z = (1.0 - eps) * (1.0 + eps)
@@ -136,12 +195,62 @@ def ocvirk_load_factor(eps: float) -> float:
 
 def ocvirk_load_n(eps: float, mu_pa_s: float, omega_rel_rad_s: float, radius_m: float, length_m: float,
                   clearance_m: float) -> float:
-    """Load capacity W [N] of the short bearing at eccentricity ratio eps (section 12)."""
+    """Load capacity W [N] of the short bearing at eccentricity ratio eps (section 12).
+
+    W = mu U L^3 / (4 c^2) eps/(1-eps^2)^2 sqrt(pi^2 (1-eps^2) + 16 eps^2), U = omega_rel R.
+
+    Parameters
+    ----------
+    eps : float
+        Eccentricity ratio, in [0, 1) (dimensionless).
+    mu_pa_s : float
+        Dynamic oil viscosity, in pascal seconds.
+    omega_rel_rad_s : float
+        Speed of the journal relative to the bearing, in radians per second.
+    radius_m : float
+        Journal radius R, in metres.
+    length_m : float
+        Bearing length L, in metres.
+    clearance_m : float
+        Radial clearance c, in metres.
+
+    Returns
+    -------
+    float
+        Load capacity, in newtons.
+
+    Notes
+    -----
+    The closed forms were verified by numerical integration of the short-bearing pressure
+    and cross-checked with a published table (eps = 0.5: W c^2/(mu Omega R L^3) = 0.750381,
+    psi = 53.68 deg). The citation of Ocvirk's report is from memory, not re-read.
+
+    References
+    ----------
+    .. [1] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+           1952.
+    """
     return (mu_pa_s * omega_rel_rad_s * radius_m * length_m**3 / (4.0 * clearance_m**2)) * ocvirk_load_factor(eps)
 
 
 def ocvirk_attitude_angle_rad(eps: float) -> float:
-    """tan(psi) = pi sqrt(1 - eps^2)/(4 eps)."""
+    """tan(psi) = pi sqrt(1 - eps^2)/(4 eps).
+
+    Parameters
+    ----------
+    eps : float
+        Eccentricity ratio, in [0, 1) (dimensionless).
+
+    Returns
+    -------
+    float
+        Attitude angle psi between load line and line of centres, in radians.
+
+    References
+    ----------
+    .. [1] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+           1952.
+    """
     return math.atan2(math.pi * math.sqrt((1.0 - eps) * (1.0 + eps)), 4.0 * eps)
 
 
@@ -248,7 +357,45 @@ def _ocvirk_eps(tau, tab):
 
 def ocvirk_eccentricity(load_n: float, mu_pa_s: float, omega_rel_rad_s: float, radius_m: float, length_m: float,
                         clearance_m: float) -> float:
-    """Eccentricity ratio eps with W(eps) = load_n (quasi-static short bearing)."""
+    """Eccentricity ratio eps with W(eps) = load_n (quasi-static short bearing).
+
+    Inverts the Ocvirk load capacity with a Hermite table in ln(tau) of the dimensionless
+    load (accurate to about 1e-10), with the asymptotes outside the table.
+
+    Parameters
+    ----------
+    load_n : float
+        Bearing load, in newtons (>= 0).
+    mu_pa_s : float
+        Dynamic oil viscosity, in pascal seconds.
+    omega_rel_rad_s : float
+        Speed of the journal relative to the bearing, in radians per second.
+    radius_m : float
+        Journal radius R, in metres.
+    length_m : float
+        Bearing length L, in metres.
+    clearance_m : float
+        Radial clearance c, in metres.
+
+    Returns
+    -------
+    float
+        Eccentricity ratio (dimensionless).
+
+    Raises
+    ------
+    ValueError
+        For a negative load or non-positive viscosity, speed or dimensions.
+
+    Notes
+    -----
+    Quasi-static: the squeeze-film term and rotating-load effects are neglected.
+
+    References
+    ----------
+    .. [1] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+           1952.
+    """
     if load_n < 0 or mu_pa_s <= 0 or omega_rel_rad_s <= 0 or radius_m <= 0 or length_m <= 0 or clearance_m <= 0:
         raise ValueError("ocvirk_eccentricity needs load >= 0 and positive viscosity, speed and dimensions")
     tau = load_n / (mu_pa_s * omega_rel_rad_s * radius_m * length_m**3 / (4.0 * clearance_m**2))
@@ -257,7 +404,42 @@ def ocvirk_eccentricity(load_n: float, mu_pa_s: float, omega_rel_rad_s: float, r
 
 def ocvirk_friction_torque_nm(load_n: float, mu_pa_s: float, omega_rel_rad_s: float, radius_m: float,
                               length_m: float, clearance_m: float) -> float:
-    """Short-bearing friction torque [N m] (Couette + Poiseuille part) from the closed form of section 12."""
+    """Short-bearing friction torque [N m] (Couette + Poiseuille part) from the closed form of section 12.
+
+    T_f = 2 pi mu omega_rel R^3 L / (c sqrt(1 - eps^2)) + (eps c / 2) W sin(psi); at eps -> 0
+    this is Petroff's torque.
+
+    Parameters
+    ----------
+    load_n : float
+        Bearing load, in newtons (>= 0).
+    mu_pa_s : float
+        Dynamic oil viscosity, in pascal seconds.
+    omega_rel_rad_s : float
+        Speed of the journal relative to the bearing, in radians per second.
+    radius_m : float
+        Journal radius R, in metres.
+    length_m : float
+        Bearing length L, in metres.
+    clearance_m : float
+        Radial clearance c, in metres.
+
+    Returns
+    -------
+    float
+        Friction torque on the journal, in newton metres.
+
+    Notes
+    -----
+    The closed forms were verified by numerical integration of the short-bearing pressure
+    and cross-checked with a published table (eps = 0.5: W c^2/(mu Omega R L^3) = 0.750381,
+    psi = 53.68 deg). The citation of Ocvirk's report is from memory, not re-read.
+
+    References
+    ----------
+    .. [1] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+           1952.
+    """
     eps = ocvirk_eccentricity(load_n, mu_pa_s, omega_rel_rad_s, radius_m, length_m, clearance_m)
     z = (1.0 - eps) * (1.0 + eps)
     couette = 2.0 * math.pi * mu_pa_s * omega_rel_rad_s * radius_m**3 * length_m / (clearance_m * math.sqrt(z))
@@ -285,6 +467,31 @@ class BearingTable:
     @classmethod
     def build(cls, mu_pa_s: float, radius_m: float, length_m: float, clearance_m: float,
               mixed_film_m: float) -> "BearingTable":
+        """Per-bearing table of G(tau) and 1 - eps on the grid of the Ocvirk inverse table.
+
+        Parameters
+        ----------
+        mu_pa_s : float
+            Dynamic oil viscosity, in pascal seconds.
+        radius_m : float
+            Journal radius, in metres.
+        length_m : float
+            Bearing length, in metres.
+        clearance_m : float
+            Radial clearance, in metres.
+        mixed_film_m : float
+            Minimum film below which boundary friction sets in, in metres.
+
+        Returns
+        -------
+        BearingTable
+            Load and Petroff coefficients, the table and the mixed-friction load threshold.
+
+        References
+        ----------
+        .. [1] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+               1952.
+        """
         t = OCVIRK_TABLE
         ratio = (length_m / radius_m) ** 2 / (16.0 * math.pi)
         tau = np.exp(t[:, T_X])
@@ -304,7 +511,24 @@ class BearingTable:
 
     def torque_nm(self, load_n: float, omega_rel_rad_s: float, boundary_coeff: float = 0.0,
                   mixed_film_m: float = 0.0) -> float:
-        """The kernel's bearing torque (table interpolation), for checks against the closed form."""
+        """The kernel's bearing torque (table interpolation), for checks against the closed form.
+
+        Parameters
+        ----------
+        load_n : float
+            Bearing load, in newtons.
+        omega_rel_rad_s : float
+            Relative journal speed, in radians per second (> 0).
+        boundary_coeff : float, optional
+            Boundary friction coefficient (dimensionless), default 0.
+        mixed_film_m : float, optional
+            Film thickness below which boundary friction acts, in metres; default 0.
+
+        Returns
+        -------
+        float
+            Friction torque, in newton metres.
+        """
         return float(_bearing_torque(load_n * load_n, omega_rel_rad_s, math.log(omega_rel_rad_s),
                                      math.log(self.load_coef), self.petroff_coef, self.ratio, self.clearance_m,
                                      self.radius_m, boundary_coeff, mixed_film_m, self.x_mixed, self.table,
@@ -312,6 +536,7 @@ class BearingTable:
 
     @property
     def x_mixed(self) -> float:
+        """ln(tau_mixed), the dimensionless log-load above which the film is mixed (-inf if never)."""
         return math.log(self.tau_mixed) if self.tau_mixed > 0 else -math.inf
 
 
@@ -387,6 +612,37 @@ class CamLobe:
     @classmethod
     def design(cls, center_deg: float, half_width_deg: float, lift_max_m: float, base_radius_m: float,
                n_grid: int = 4001) -> "CamLobe":
+        """Design a convex lobe with the given event and lift (see the class docstring).
+
+        Parameters
+        ----------
+        center_deg : float
+            Angle of maximum lift after the cylinder's firing TDC, in crank degrees.
+        half_width_deg : float
+            Half the valve event duration, in crank degrees.
+        lift_max_m : float
+            Maximum lift, in metres.
+        base_radius_m : float
+            Cam base-circle radius, in metres.
+        n_grid : int, optional
+            Points of the lift tables on the half event, default 4001.
+
+        Returns
+        -------
+        CamLobe
+            The lobe with its flank acceleration and nose deceleration coefficients [m/rad^2].
+
+        Raises
+        ------
+        FrictionModelError
+            For a non-positive duration, lift or base radius.
+        EngineConfigError
+            If the lobe would not be convex for a flat tappet with this base radius.
+
+        Notes
+        -----
+        Derived here (flat-follower kinematics, design through the radius of curvature).
+        """
         if not half_width_deg > 0 or not lift_max_m > 0 or not base_radius_m > 0:
             raise FrictionModelError("cam lobe needs positive duration, lift and base radius")
         a_half = math.radians(half_width_deg) / 2.0  # cam angle
@@ -419,10 +675,23 @@ class CamLobe:
 
     @property
     def min_radius_of_curvature_m(self) -> float:
+        """Smallest radius of curvature of the lobe (at the nose), in metres."""
         return self.base_radius_m - self.nose_decel_m
 
     def lift(self, angle_atdc_deg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Lift L [m], dL/da [m/rad] and d2L/da2 [m/rad^2] (a = cam angle = crank angle/2)."""
+        """Lift L [m], dL/da [m/rad] and d2L/da2 [m/rad^2] (a = cam angle = crank angle/2).
+
+        Parameters
+        ----------
+        angle_atdc_deg : float or array_like
+            Crank angle(s) after the cylinder's firing TDC, in degrees.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            Lift in metres, its first and second derivatives with respect to cam angle in
+            metres per radian and metres per radian squared; zero outside the event.
+        """
         ang = np.atleast_1d(np.asarray(angle_atdc_deg, dtype=np.float64))
         d = np.mod(ang - self.center_deg + 360.0, 720.0) - 360.0  # crank deg from the nose, [-360, 360)
         u = np.abs(d) / self.half_width_deg
@@ -444,7 +713,28 @@ def _cam_bumps(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def cam_lobes(cfg: EngineConfig) -> list[CamLobe]:
-    """One lobe per valve of a cylinder (intakes first), from ``cfg.valves`` and the cam base radius."""
+    """One lobe per valve of a cylinder (intakes first), from ``cfg.valves`` and the cam base radius.
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (valve timing and lifts, ``friction.cam_base_radius_mm``).
+
+    Returns
+    -------
+    list of CamLobe
+        One lobe per intake and exhaust valve of a cylinder.
+
+    Raises
+    ------
+    EngineConfigError
+        If a lobe cannot be convex for a flat tappet.
+
+    References
+    ----------
+    Derived here: flat-follower lobes designed through the radius of curvature (no
+    external source). The valve timing and lifts are the engine file's.
+    """
     v = cfg.valves
     rb = cfg.friction.cam_base_radius_mm * 1e-3
     lobes = []
@@ -489,6 +779,27 @@ class FrictionParams:
     @classmethod
     def from_config(cls, cfg: EngineConfig, friction_scales: dict | None = None,
                     crankcase_pressure_pa: float = 1.0e5) -> "FrictionParams":
+        """Friction parameters of an engine, with validation of the ``[friction]`` table.
+
+        Parameters
+        ----------
+        cfg : EngineConfig
+            The engine.
+        friction_scales : dict or None, optional
+            Group name to scale factor (dimensionless), overriding ``cfg.friction.*_scale``.
+        crankcase_pressure_pa : float, optional
+            Crankcase pressure, in pascals; default 1e5.
+
+        Returns
+        -------
+        FrictionParams
+            Kernel parameter vector (SI), ring data, cam lobes and bearing tables.
+
+        Raises
+        ------
+        EngineConfigError
+            Naming the key of a bad friction value.
+        """
         f = cfg.friction
         e = cfg.engine
         ip = InertiaParams.from_config(cfg)
@@ -578,10 +889,22 @@ class FrictionParams:
 
     @property
     def n_lobes(self) -> int:
+        """Number of cam lobes of one cylinder."""
         return len(self.lobes)
 
     def with_scales(self, friction_scales: dict | None) -> np.ndarray:
-        """The parameter vector with some group scales replaced."""
+        """The parameter vector with some group scales replaced.
+
+        Parameters
+        ----------
+        friction_scales : dict or None
+            Group name to scale factor (dimensionless, >= 0).
+
+        Returns
+        -------
+        numpy.ndarray
+            The kernel parameter vector (a copy when a scale changes).
+        """
         sc = check_scales(friction_scales, tuple(SCALE_KEYS))
         if not sc:
             return self.vector
@@ -592,7 +915,29 @@ class FrictionParams:
 
 
 def check_scales(friction_scales: dict | None, allowed: tuple[str, ...]) -> dict[str, float]:
-    """Validate a {group: scale} override: known keys, finite values >= 0."""
+    """Validate a {group: scale} override: known keys, finite values >= 0.
+
+    Parameters
+    ----------
+    friction_scales : dict or None
+        Group name to scale factor (dimensionless).
+    allowed : tuple of str
+        The group names accepted.
+
+    Returns
+    -------
+    dict of str to float
+        The validated scales (empty for None).
+
+    Raises
+    ------
+    FrictionModelError
+        For an unknown group or a bad value.
+
+    References
+    ----------
+    No formula: input validation only.
+    """
     if friction_scales is None:
         return {}
     if not isinstance(friction_scales, dict):
@@ -628,6 +973,36 @@ def node_geometry(cfg: EngineConfig, params: FrictionParams,
     coefficient sqrt(8 R/(pi E' L_c)) (b = C_BCOEF sqrt(load)), film constant ln(h_min) -
     0.70 ln(omega) + 0.13 ln(load) of the Dowson-Higginson formula (-inf where the
     entrainment speed is zero) and the lift L [m].
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine.
+    params : FrictionParams
+        Friction parameters (cam lobes, springs, oil).
+    crank_angle_rad : float or array_like
+        Crank angles, 0 = cylinder 1 firing TDC, in radians.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``kin`` (M, n_cyl, N_KIN): s' [m/rad], s'' [m/rad^2], tan beta, beta', cos and sin
+        of the cylinder angle, ln(1 + beta'); ``cam_node`` (n_act,) int64; ``cam_data``
+        (n_act, N_CAM) as above.
+
+    Notes
+    -----
+    [U] The Teodorescu et al. paper was not found; its structure (EHL viscous shear plus
+    Greenwood-Tripp boundary load) is from the literature and its constants are typical
+    values. The flat-follower kinematics were derived here.
+
+    References
+    ----------
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank kinematics).
+    .. [2] M. Teodorescu, D. Taraza, N. A. Henein, W. Bryzik, "Simplified Elasto-Hydrodynamic
+           Friction Model of the Cam-Tappet Contact", SAE 2003-01-0985, 2003.
+    .. [3] D. Dowson, G. R. Higginson, "Elasto-Hydrodynamic Lubrication", Pergamon, 1966.
     """
     phi = np.atleast_1d(np.asarray(crank_angle_rad, dtype=np.float64))
     e = cfg.engine
@@ -697,6 +1072,63 @@ def friction_pass(kin, cam_node, cam_data, p, ring_pre, omega, fp, tab_main, tab
     p[k % M] and the ring loads ring_pre[k % M] (from :func:`ring_prepare`; M nodes per
     cycle), so ``omega`` may carry one node more (720 deg) than the geometry. The groups are
     computed in separate loops (short loop bodies compile to much faster code here).
+
+    Parameters
+    ----------
+    kin : numpy.ndarray
+        Kinematics (M, n_cyl, N_KIN) of :func:`node_geometry`.
+    cam_node : numpy.ndarray
+        Node index of each active cam contact (int64).
+    cam_data : numpy.ndarray
+        Cam-contact data (n_act, N_CAM) of :func:`node_geometry`.
+    p : numpy.ndarray
+        Cylinder pressures (M, n_cyl), in pascals.
+    ring_pre : numpy.ndarray
+        Ring terms (M, n_cyl, n_ring, 3) of :func:`ring_prepare`.
+    omega : numpy.ndarray
+        Crank speed at the nodes, in radians per second.
+    fp : numpy.ndarray
+        Kernel parameter vector (:attr:`FrictionParams.vector`, SI units).
+    tab_main, tab_be : numpy.ndarray
+        Bearing tables of the main and big-end bearings.
+    base : numpy.ndarray
+        The Ocvirk inverse table ``OCVIRK_TABLE``.
+    out : numpy.ndarray
+        Output (len(omega), N_GROUPS): torque by group, in newton metres.
+
+    Returns
+    -------
+    None
+        The torques (ring, skirt, bearing, valvetrain, aux) are written into ``out``.
+
+    Notes
+    -----
+    [U] The Taraza papers were confirmed to exist but their equations were not found;
+    the structure follows the Wayne State (Rezeka-Henein) model family from the literature,
+    and C_h, f_b and the transition duty are calibration constants (the SAE number of the
+    Taraza paper is from memory).
+    [U] The Teodorescu et al. paper was not found; its structure (EHL viscous shear plus
+    Greenwood-Tripp boundary load) is from the literature and its constants are typical
+    values. The flat-follower kinematics were derived here.
+    The skirt film (inclined pad), the mixed-friction blends and the auxiliary torque
+    a + b omega are the project's choices.
+
+    References
+    ----------
+    .. [1] D. Taraza, N. A. Henein, W. Bryzik, "Friction Losses in Multi-Cylinder Diesel
+           Engines", SAE 2000-01-0921, 2000.
+    .. [2] Rezeka, Henein, SAE 840179, 1984 (ring friction model family).
+    .. [3] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+           1952.
+    .. [4] M. Teodorescu, D. Taraza, N. A. Henein, W. Bryzik, "Simplified Elasto-Hydrodynamic
+           Friction Model of the Cam-Tappet Contact", SAE 2003-01-0985, 2003.
+    .. [5] D. Dowson, G. R. Higginson, "Elasto-Hydrodynamic Lubrication", Pergamon, 1966
+           (minimum film thickness of a line contact).
+    .. [6] J. A. Greenwood, J. H. Tripp, "The contact of two nominally flat rough surfaces",
+           Proc. IMechE 185, 1970 (asperity load).
+    .. [7] O. Reynolds, Phil. Trans. R. Soc. 177, 1886 (inclined plane slider, skirt film).
+    .. [8] C. Barus, Am. J. Sci. 45, 1893 (pressure-viscosity); H. Eyring, J. Chem. Phys. 4,
+           1936 (limiting shear stress).
     """
     n = kin.shape[0]
     n_cyl = kin.shape[1]
@@ -848,7 +1280,39 @@ def friction_pass(kin, cam_node, cam_data, p, ring_pre, omega, fp, tab_main, tab
 @njit(cache=True, nogil=True)
 def ring_prepare(p, fp, rings, ring_pre):
     """Pressure-dependent ring terms per node, cylinder and ring (omega independent):
-    [C_h pi B sqrt(p_j w_j), f_b pi B p_j w_j, mu / (p_j w_j S_t)] with p_j = p_e,j + g_j (p - p_cc)^+."""
+    [C_h pi B sqrt(p_j w_j), f_b pi B p_j w_j, mu / (p_j w_j S_t)] with p_j = p_e,j + g_j (p - p_cc)^+.
+
+    Parameters
+    ----------
+    p : numpy.ndarray
+        Cylinder pressures (M, n_cyl), in pascals.
+    fp : numpy.ndarray
+        Kernel parameter vector (SI units).
+    rings : numpy.ndarray
+        (n_ring, 3): ring width [m], elastic pressure [Pa], gas-load fraction.
+    ring_pre : numpy.ndarray
+        Output (M, n_cyl, n_ring, 3): the hydrodynamic factor in sqrt(N m) (times
+        sqrt(mu U) it gives newtons), the boundary force in newtons and the duty-parameter
+        factor in seconds per metre (times U it gives S / S_t).
+
+    Returns
+    -------
+    None
+        The terms are written into ``ring_pre``.
+
+    Notes
+    -----
+    [U] The Taraza papers were confirmed to exist but their equations were not found;
+    the structure follows the Wayne State (Rezeka-Henein) model family from the literature,
+    and C_h, f_b and the transition duty are calibration constants (the SAE number of the
+    Taraza paper is from memory).
+
+    References
+    ----------
+    .. [1] D. Taraza, N. A. Henein, W. Bryzik, "Friction Losses in Multi-Cylinder Diesel
+           Engines", SAE 2000-01-0921, 2000.
+    .. [2] Rezeka, Henein, SAE 840179, 1984 (ring friction model family).
+    """
     circ = math.pi * fp[I_BORE]
     mu_p = fp[I_MU_P]
     inv_st = 1.0 / fp[I_ST]
@@ -865,7 +1329,47 @@ def ring_prepare(p, fp, rings, ring_pre):
 
 @njit(cache=True, nogil=True)
 def friction_trace_kernel(kin, cam_node, cam_data, p, omega, fp, rings, tab_main, tab_be, base, out):
-    """Friction torques out[k, group] at the nodes of kin/cam/p (see :func:`friction_pass`)."""
+    """Friction torques out[k, group] at the nodes of kin/cam/p (see :func:`friction_pass`).
+
+    Parameters
+    ----------
+    kin, cam_node, cam_data : numpy.ndarray
+        Geometry of :func:`node_geometry`.
+    p : numpy.ndarray
+        Cylinder pressures (M, n_cyl), in pascals.
+    omega : numpy.ndarray
+        Crank speed at the nodes, in radians per second.
+    fp : numpy.ndarray
+        Kernel parameter vector (SI units).
+    rings : numpy.ndarray
+        Ring data (n_ring, 3).
+    tab_main, tab_be, base : numpy.ndarray
+        Bearing tables and the Ocvirk inverse table.
+    out : numpy.ndarray
+        Output (M, N_GROUPS), in newton metres.
+
+    Returns
+    -------
+    None
+        The torques are written into ``out``.
+
+    References
+    ----------
+    .. [1] D. Taraza, N. A. Henein, W. Bryzik, "Friction Losses in Multi-Cylinder Diesel
+           Engines", SAE 2000-01-0921, 2000.
+    .. [2] Rezeka, Henein, SAE 840179, 1984 (ring friction model family).
+    .. [3] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+           1952.
+    .. [4] M. Teodorescu, D. Taraza, N. A. Henein, W. Bryzik, "Simplified Elasto-Hydrodynamic
+           Friction Model of the Cam-Tappet Contact", SAE 2003-01-0985, 2003.
+    .. [5] D. Dowson, G. R. Higginson, "Elasto-Hydrodynamic Lubrication", Pergamon, 1966
+           (minimum film thickness of a line contact).
+    .. [6] J. A. Greenwood, J. H. Tripp, "The contact of two nominally flat rough surfaces",
+           Proc. IMechE 185, 1970 (asperity load).
+    .. [7] O. Reynolds, Phil. Trans. R. Soc. 177, 1886 (inclined plane slider, skirt film).
+    .. [8] C. Barus, Am. J. Sci. 45, 1893 (pressure-viscosity); H. Eyring, J. Chem. Phys. 4,
+           1936 (limiting shear stress).
+    """
     ring_pre = np.empty((p.shape[0], p.shape[1], rings.shape[0], 3))
     ring_prepare(p, fp, rings, ring_pre)
     friction_pass(kin, cam_node, cam_data, p, ring_pre, omega, fp, tab_main, tab_be, base, out)
@@ -878,6 +1382,61 @@ def friction_torques(cfg: EngineConfig, crank_angle_rad, omega_rad_s, crank_pres
 
     ``crank_angle_rad`` (M,), ``omega_rad_s`` (M,) or scalar, ``crank_pressures_pa`` (n_cyl, M):
     the pressure of every cylinder at these crank angles. Returns {group: (M,)} and "total".
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine.
+    crank_angle_rad : float or array_like
+        Crank angles, 0 = cylinder 1 firing TDC, in radians.
+    omega_rad_s : float or array_like
+        Crank speed, in radians per second (> 0).
+    crank_pressures_pa : array_like
+        Pressure of every cylinder at these angles (n_cyl, M), in pascals.
+    friction_scales : dict or None, optional
+        Group name to scale factor (dimensionless).
+    crankcase_pressure_pa : float, optional
+        Crankcase pressure, in pascals; default 1e5.
+    params : FrictionParams or None, optional
+        Prepared parameters; default built from ``cfg``.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Torque of each group (ring, skirt, bearing, valvetrain, aux) and ``total``, in
+        newton metres.
+
+    Raises
+    ------
+    FrictionModelError
+        For a bad speed or pressure shape.
+
+    Notes
+    -----
+    [U] The Taraza papers were confirmed to exist but their equations were not found;
+    the structure follows the Wayne State (Rezeka-Henein) model family from the literature,
+    and C_h, f_b and the transition duty are calibration constants (the SAE number of the
+    Taraza paper is from memory).
+    [U] The Teodorescu et al. paper was not found; its structure (EHL viscous shear plus
+    Greenwood-Tripp boundary load) is from the literature and its constants are typical
+    values. The flat-follower kinematics were derived here.
+
+    References
+    ----------
+    .. [1] D. Taraza, N. A. Henein, W. Bryzik, "Friction Losses in Multi-Cylinder Diesel
+           Engines", SAE 2000-01-0921, 2000.
+    .. [2] Rezeka, Henein, SAE 840179, 1984 (ring friction model family).
+    .. [3] F. W. Ocvirk, "Short-bearing approximation for full journal bearings", NACA TN 2808,
+           1952.
+    .. [4] M. Teodorescu, D. Taraza, N. A. Henein, W. Bryzik, "Simplified Elasto-Hydrodynamic
+           Friction Model of the Cam-Tappet Contact", SAE 2003-01-0985, 2003.
+    .. [5] D. Dowson, G. R. Higginson, "Elasto-Hydrodynamic Lubrication", Pergamon, 1966
+           (minimum film thickness of a line contact).
+    .. [6] J. A. Greenwood, J. H. Tripp, "The contact of two nominally flat rough surfaces",
+           Proc. IMechE 185, 1970 (asperity load).
+    .. [7] O. Reynolds, Phil. Trans. R. Soc. 177, 1886 (inclined plane slider, skirt film).
+    .. [8] C. Barus, Am. J. Sci. 45, 1893 (pressure-viscosity); H. Eyring, J. Chem. Phys. 4,
+           1936 (limiting shear stress).
     """
     phi = np.atleast_1d(np.asarray(crank_angle_rad, dtype=np.float64))
     om = np.broadcast_to(np.asarray(omega_rad_s, dtype=np.float64), phi.shape).copy()
@@ -904,7 +1463,38 @@ def friction_torques(cfg: EngineConfig, crank_angle_rad, omega_rad_s, crank_pres
 # --------------------------------------------------------------------------------------
 
 def chen_flynn_fmep_pa(cfg: EngineConfig, peak_pressure_pa: float, speed_rpm: float) -> float:
-    """FMEP [Pa] = A + B p_max + C c_m + D c_m^2 (bar, bar, m/s), Chen-Flynn form (section 14)."""
+    """FMEP [Pa] = A + B p_max + C c_m + D c_m^2 (bar, bar, m/s), Chen-Flynn form (section 14).
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (stroke, ``friction.chen_flynn_*`` constants).
+    peak_pressure_pa : float
+        Mean peak cylinder pressure, in pascals (> 0).
+    speed_rpm : float
+        Engine speed, in revolutions per minute (> 0).
+
+    Returns
+    -------
+    float
+        Friction mean effective pressure, in pascals.
+
+    Raises
+    ------
+    FrictionModelError
+        For a non-positive pressure or speed.
+
+    Notes
+    -----
+    [U] The form is confirmed in several codes; the default constants (0.4 bar, 0.005,
+    0.09 bar s/m, 9e-4 bar s^2/m^2) are commonly used values, not confirmed as those of the
+    1965 paper, which was about a diesel research engine.
+
+    References
+    ----------
+    .. [1] S. K. Chen, P. F. Flynn, "Development of a Single Cylinder Compression Ignition
+           Research Engine", SAE 650733, 1965.
+    """
     if not math.isfinite(peak_pressure_pa) or peak_pressure_pa <= 0:
         raise FrictionModelError(f"peak pressure must be finite and > 0, got {peak_pressure_pa}")
     if not math.isfinite(speed_rpm) or speed_rpm <= 0:
@@ -917,10 +1507,46 @@ def chen_flynn_fmep_pa(cfg: EngineConfig, peak_pressure_pa: float, speed_rpm: fl
 
 
 def mean_torque_from_mep_nm(cfg: EngineConfig, mep_pa: float) -> float:
-    """Four-stroke mean torque of a mean effective pressure: MEP V_h,tot / (4 pi)."""
+    """Four-stroke mean torque of a mean effective pressure: MEP V_h,tot / (4 pi).
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (displacement and cylinders).
+    mep_pa : float
+        Mean effective pressure, in pascals.
+
+    Returns
+    -------
+    float
+        Mean torque, in newton metres.
+
+    References
+    ----------
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (mean effective pressure and torque of a four-stroke engine).
+    """
     return mep_pa * cfg.engine.displacement_m3 * cfg.engine.cylinders / (4.0 * math.pi)
 
 
 def mep_from_trace_pa(cfg: EngineConfig, torque_nm: np.ndarray) -> float:
-    """Mean effective pressure of a torque trace sampled uniformly over 720 deg: 4 pi mean(T) / V_h,tot."""
+    """Mean effective pressure of a torque trace sampled uniformly over 720 deg: 4 pi mean(T) / V_h,tot.
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (displacement and cylinders).
+    torque_nm : numpy.ndarray
+        Torque samples over one cycle, in newton metres.
+
+    Returns
+    -------
+    float
+        Mean effective pressure, in pascals.
+
+    References
+    ----------
+    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (mean effective pressure and torque of a four-stroke engine).
+    """
     return float(4.0 * math.pi * np.mean(torque_nm) / (cfg.engine.displacement_m3 * cfg.engine.cylinders))

@@ -53,6 +53,20 @@ class InertiaParams:
 
     @classmethod
     def from_config(cls, cfg: EngineConfig) -> "InertiaParams":
+        """Two-mass conrod split and the inertias of the train from an engine description.
+
+        m_A = m_cr l_B / l (rotating), m_B = m_cr l_A / l (oscillating), Delta J_cr = J_G - m_cr l_A l_B.
+
+        Parameters
+        ----------
+        cfg : EngineConfig
+            The engine (geometry, ``masses``, ``inertia``, firing TDC angles).
+
+        Returns
+        -------
+        InertiaParams
+            Masses [kg], inertias [kg m^2] and firing offsets [rad].
+        """
         e, m, j = cfg.engine, cfg.masses, cfg.inertia
         l = e.conrod_m
         l_a = m.conrod_cg_from_big_end_mm * 1e-3
@@ -79,6 +93,7 @@ class InertiaParams:
 
     @property
     def n_cylinders(self) -> int:
+        """Number of cylinders (firing offsets)."""
         return len(self.firing_tdc_rad)
 
     def mean_engine_inertia_kgm2(self) -> float:
@@ -137,12 +152,69 @@ def engine_inertia(cfg_or_params: EngineConfig | InertiaParams, crank_angle_rad)
     """Engine inertia J_E(phi) [kg m^2] and dJ_E/dphi [kg m^2/rad] (crankshaft + all cylinders).
 
     ``crank_angle_rad``: crank angle(s), 0 = cylinder 1 firing TDC.
+
+    J_i(phi) = m_A r^2 + m_osc s'(phi)^2 + Delta J_cr beta'(phi)^2 per cylinder,
+    J_i' = 2 m_osc s' s'' + 2 Delta J_cr beta' beta''.
+
+    Parameters
+    ----------
+    cfg_or_params : EngineConfig or InertiaParams
+        The engine, or its prepared inertia data.
+    crank_angle_rad : float or array_like
+        Crank angle(s), in radians (flattened to 1-D).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        J_E(phi) in kilogram square metres and dJ_E/dphi in kilogram square metres per
+        radian.
+
+    Notes
+    -----
+    [U] Hafner & Maass are the named source of the dynamically equivalent model, but which
+    volume of the series was not confirmed. The kinematics and the two-mass identity with
+    the inertia correction Delta J_cr = J_G - m_cr l_A l_B were verified symbolically.
+
+    References
+    ----------
+    .. [1] K. E. Hafner, H. Maass, "Die Verbrennungskraftmaschine, Neue Folge", Springer,
+           1984/1985 (dynamically equivalent crank train).
+    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P, eq. 15.
     """
     p = _params(cfg_or_params)
     return _inertia(p, crank_angle_rad, p.crankshaft_kgm2)
 
 
 def total_inertia(cfg_or_params: EngineConfig | InertiaParams, crank_angle_rad) -> tuple[np.ndarray, np.ndarray]:
-    """J(phi) = J_E(phi) + J_flywheel + J_shaft + J_dynamometer and dJ/dphi, rigid coupling."""
+    """J(phi) = J_E(phi) + J_flywheel + J_shaft + J_dynamometer and dJ/dphi, rigid coupling.
+
+    Parameters
+    ----------
+    cfg_or_params : EngineConfig or InertiaParams
+        The engine, or its prepared inertia data.
+    crank_angle_rad : float or array_like
+        Crank angle(s), 0 = cylinder 1 firing TDC, in radians.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        J(phi) in kilogram square metres and dJ/dphi in kilogram square metres per radian.
+
+    Notes
+    -----
+    [U] Hafner & Maass are the named source of the dynamically equivalent model, but which
+    volume of the series was not confirmed. The kinematics and the two-mass identity with
+    the inertia correction Delta J_cr = J_G - m_cr l_A l_B were verified symbolically.
+
+    References
+    ----------
+    .. [1] K. E. Hafner, H. Maass, "Die Verbrennungskraftmaschine, Neue Folge", Springer,
+           1984/1985 (dynamically equivalent crank train).
+    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P, eq. 15.
+    """
     p = _params(cfg_or_params)
     return _inertia(p, crank_angle_rad, p.crankshaft_kgm2 + p.driveline_kgm2)

@@ -23,6 +23,29 @@ def plot_friction_png(result: CrankResult, path: str | Path, *, title: str | Non
 
     Top panel: each group's torque and the total; bottom panel: the crank speed in rpm.
     Returns the path written.
+
+    Parameters
+    ----------
+    result : CrankResult
+        A crank-dynamics result with friction groups (not ``friction_model="none"``).
+    path : str or pathlib.Path
+        PNG file to write (parent directories are created).
+    title : str or None, optional
+        Figure title; default the speed, IMEP and friction model.
+    dpi : int, optional
+        Resolution, in dots per inch; default 120.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    TypeError
+        If ``result`` is not a CrankResult.
+    ValueError
+        If the result has no friction groups.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

@@ -29,7 +29,30 @@ class PressureTraceError(ValueError):
 
 
 def as_pressure_array(cfg: EngineConfig, pressures_pa) -> np.ndarray:
-    """Validate per-cylinder traces (array (n_cyl, N) or a list of N-arrays) -> float64 (n_cyl, N)."""
+    """Validate per-cylinder traces (array (n_cyl, N) or a list of N-arrays) -> float64 (n_cyl, N).
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (cylinder count, firing TDC angles, geometry).
+    pressures_pa : array_like or list of array_like
+        One pressure trace per cylinder, in pascals, each on its own 720 deg grid
+        (at least 72 samples).
+
+    Returns
+    -------
+    numpy.ndarray
+        C-contiguous float64 array (n_cyl, N), in pascals.
+
+    Raises
+    ------
+    PressureTraceError
+        For a wrong shape, a non-finite or a non-positive pressure.
+
+    References
+    ----------
+    No formula: input validation only.
+    """
     n_cyl = cfg.engine.cylinders
     if isinstance(pressures_pa, (list, tuple)):
         rows = [np.asarray(p, dtype=np.float64) for p in pressures_pa]
@@ -61,6 +84,23 @@ def phase_to_crank_angle(cfg: EngineConfig, pressures_pa) -> np.ndarray:
 
     An offset that is a whole number of samples is an exact shift; otherwise the trace is
     interpolated linearly and periodically between its samples.
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (cylinder count, firing TDC angles, geometry).
+    pressures_pa : array_like or list of array_like
+        One trace per cylinder on its own grid (0 = its firing TDC), in pascals.
+
+    Returns
+    -------
+    numpy.ndarray
+        p_i(phi) = trace_i((phi - phi_TDC,i) mod 720) on the crank-angle grid (0 = cylinder 1
+        firing TDC), shape (n_cyl, N), in pascals.
+
+    References
+    ----------
+    No external source: the phasing follows from the firing order (derived here).
     """
     arr = as_pressure_array(cfg, pressures_pa)
     n = arr.shape[1]
@@ -81,7 +121,24 @@ def phase_to_crank_angle(cfg: EngineConfig, pressures_pa) -> np.ndarray:
 
 
 def local_angles_rad(cfg: EngineConfig, crank_angle_rad: np.ndarray) -> np.ndarray:
-    """(n_cyl, len) angle after each cylinder's firing TDC, in rad (not wrapped)."""
+    """(n_cyl, len) angle after each cylinder's firing TDC, in rad (not wrapped).
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (cylinder count, firing TDC angles, geometry).
+    crank_angle_rad : numpy.ndarray
+        Crank angles, 0 = cylinder 1 firing TDC, in radians.
+
+    Returns
+    -------
+    numpy.ndarray
+        phi - phi_TDC,i for every cylinder i, shape (n_cyl, len), in radians.
+
+    References
+    ----------
+    No formula: the definition of the cylinder's own angle.
+    """
     phi = np.asarray(crank_angle_rad, dtype=np.float64)
     offs = np.radians(np.asarray(cfg.engine.firing_tdc_deg, dtype=np.float64))
     return phi[None, :] - offs[:, None]
@@ -89,7 +146,41 @@ def local_angles_rad(cfg: EngineConfig, crank_angle_rad: np.ndarray) -> np.ndarr
 
 def gas_torque_per_cylinder(cfg: EngineConfig, crank_pressures_pa: np.ndarray,
                             crankcase_pressure_pa: float = DEFAULT_CRANKCASE_PRESSURE_PA) -> np.ndarray:
-    """T_G,i [N m], shape (n_cyl, N), from pressures already on the crank-angle grid."""
+    """T_G,i [N m], shape (n_cyl, N), from pressures already on the crank-angle grid.
+
+    T_G,i(phi) = (p_i(phi) - p_cc) A_p s'(phi - phi_TDC,i), the virtual work of the gas force
+    on the piston (the oscillating-mass inertia torque is in J(phi), not here).
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (cylinder count, firing TDC angles, geometry).
+    crank_pressures_pa : numpy.ndarray
+        Cylinder pressures on the crank-angle grid 0, 720/N, ..., shape (n_cyl, N), in
+        pascals.
+    crankcase_pressure_pa : float, optional
+        Crankcase pressure p_cc, in pascals (>= 0); default 1e5.
+
+    Returns
+    -------
+    numpy.ndarray
+        Gas torque of each cylinder on the crankshaft, in newton metres, shape (n_cyl, N).
+
+    Raises
+    ------
+    PressureTraceError
+        For a wrong shape.
+    ValueError
+        For a bad crankcase pressure.
+
+    References
+    ----------
+    .. [1] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P.
+    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank kinematics).
+    """
     p = np.asarray(crank_pressures_pa, dtype=np.float64)
     if p.ndim != 2 or p.shape[0] != cfg.engine.cylinders:
         raise PressureTraceError(f"crank_pressures_pa must be (n_cyl, N), got shape {p.shape}")
@@ -108,5 +199,28 @@ def gas_torque_per_cylinder(cfg: EngineConfig, crank_pressures_pa: np.ndarray,
 
 def gas_torque(cfg: EngineConfig, pressures_pa,
                crankcase_pressure_pa: float = DEFAULT_CRANKCASE_PRESSURE_PA) -> np.ndarray:
-    """Total gas torque [N m] on the crank-angle grid from per-cylinder traces on their own grids."""
+    """Total gas torque [N m] on the crank-angle grid from per-cylinder traces on their own grids.
+
+    Parameters
+    ----------
+    cfg : EngineConfig
+        The engine (cylinder count, firing TDC angles, geometry).
+    pressures_pa : array_like or list of array_like
+        One trace per cylinder on its own grid (0 = its firing TDC), in pascals.
+    crankcase_pressure_pa : float, optional
+        Crankcase pressure, in pascals; default 1e5.
+
+    Returns
+    -------
+    numpy.ndarray
+        Sum of the cylinders' gas torques, in newton metres, length N.
+
+    References
+    ----------
+    .. [1] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
+           analysis of the instantaneous crankshaft angular speed", Thermal Science,
+           DOI 10.2298/TSCI120907006P.
+    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
+           1988, ch. 2 (slider-crank kinematics).
+    """
     return gas_torque_per_cylinder(cfg, phase_to_crank_angle(cfg, pressures_pa), crankcase_pressure_pa).sum(axis=0)
