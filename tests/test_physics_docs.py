@@ -167,13 +167,14 @@ def test_public_methods_have_a_docstring():
 
 
 def test_docstrings_do_not_point_outside_the_repository():
+    """No docstring names the shared folder or its reference sheet (a user has neither)."""
     bad = []
     for p in _modules():
         tree = ast.parse(p.read_text("utf-8"))
         for node in ast.walk(tree):
             if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
                 doc = ast.get_docstring(node) or ""
-                if "/work/shared" in doc or "../shared" in doc:
+                if any(s in doc for s in ("/work/shared", "../shared", "PHYSICS_REFERENCES")):
                     bad.append(f"{_rel(p)}::{getattr(node, 'name', '<module>')}")
     assert bad == []
 

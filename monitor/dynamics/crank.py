@@ -1,6 +1,6 @@
 """One-degree-of-freedom crank dynamics over a 720 deg cycle: omega(phi) from cylinder pressures.
 
-Equation of motion of the rigid crank train (paper eq. 15, PHYSICS_REFERENCES.md section 10):
+Equation of motion of the rigid crank train (paper eq. 15; energy form verified symbolically):
 
     J(phi) phi'' + 1/2 J'(phi) phi'^2 = T_G(phi) - T_F(phi, omega) - T_L,
 

@@ -6,13 +6,13 @@ equivalent crank torque is F |c(phi)|. Each group carries a scale factor
 (``cfg.friction.<group>_scale``, overridable per call). The friction data that the engine
 file does not give are documented defaults in :class:`monitor.engine.config.FrictionTable`.
 The source tags [M] (standard literature from memory), [V] (verified by calculation) and
-[U] (uncertain constants) are those of PHYSICS_REFERENCES.md; my own choices are marked
-"(choice)".
+[U] (uncertain constants) mark how well each part is sourced; the project's own choices
+are marked "(choice)".
 
 Groups
 ------
 ring
-    After Taraza / Rezeka-Henein (section 11) [M, U]. Ring j (width w_j) presses on the
+    After Taraza / Rezeka-Henein [M, U]. Ring j (width w_j) presses on the
     liner with p_j = p_e,j + g_j (p - p_cc)^+ : the elastic pressure p_e = 2 F_t/(B w) and
     the gas pressure behind the ring, g = 1 for the top ring, ``second_ring_gas_fraction``
     for further compression rings, 0 for the oil ring. With the duty parameter
@@ -21,7 +21,7 @@ ring
     (friction per unit circumference C_h sqrt(mu U p w)) plus a boundary part that takes
     over near the dead centres and under high gas load. F_j = f pi B w_j p_j.
 skirt
-    Hydrodynamic shear plus side thrust (section 11) [M] with an inclined-pad film (choice).
+    Hydrodynamic shear plus side thrust [M] with an inclined-pad film (choice).
     Side force N = F_ax tan(beta), F_ax = (p - p_cc) A_p - m_osc s'' omega^2 (gas and
     inertia). The thrust face floats on the film of an optimally inclined plane slider,
     h_N = L_sk sqrt(6 K mu |U| b_sk / |N|), K = 0.0267 (Reynolds solution for the inclined
@@ -29,7 +29,7 @@ skirt
     sees 2c - h. Couette shear mu |U| A_face (1/h + 1/(2c - h)) plus boundary friction
     f_b |N| (1 - h / h_mix)^+ once the film is thinner than ``skirt_mixed_film_um``.
 bearing
-    Crank main and big-end journal bearings, Ocvirk short bearing (section 12) [V]:
+    Crank main and big-end journal bearings, Ocvirk short bearing [V]:
     W(eps) = mu U L^3/(4 c^2) eps/(1-eps^2)^2 sqrt(pi^2 (1-eps^2) + 16 eps^2) is solved
     quasi-statically for eps with W = |F(phi)| (squeeze and rotating-load effects are
     neglected), then T_f = 2 pi mu omega_rel R^3 L/(c sqrt(1-eps^2)) + (eps c/2) W sin(psi),
@@ -43,7 +43,7 @@ bearing
     along the crankshaft; otherwise the sum of |throw forces| is shared evenly). Inline
     cylinders, forces in the cylinder-axis frame, angular acceleration neglected in the loads.
 valvetrain
-    Cam-tappet contact after Teodorescu et al. (section 13) [M, U], direct-acting flat
+    Cam-tappet contact after Teodorescu et al. [M, U], direct-acting flat
     tappet, one lobe per valve. Lift profile: see :class:`CamLobe` (opens and closes at the
     ``cfg.valves`` angles with the given maximum lift, convex for the flat follower).
     Load W = F_0 + k L + m_v L'' omega_c^2 (spring preload and rate, valve-train inertia;
@@ -73,7 +73,7 @@ bearings, valve guides, seals and the timing drive are not modelled. Chen-Flynn 
 usual constants gives ~1.3 bar for the same cycle. Treat every group scale as a fit
 parameter.
 
-Mean-value alternative: Chen & Flynn (section 14) [C form, U constants],
+Mean-value alternative: Chen & Flynn [C form, U constants],
 FMEP = A + B p_max + C c_m + D c_m^2 [bar] with the mean peak pressure in bar and the mean
 piston speed c_m = 2 S n / 60, as a constant torque FMEP V_h,tot / (4 pi).
 """
@@ -195,7 +195,7 @@ def ocvirk_load_factor(eps: float) -> float:
 
 def ocvirk_load_n(eps: float, mu_pa_s: float, omega_rel_rad_s: float, radius_m: float, length_m: float,
                   clearance_m: float) -> float:
-    """Load capacity W [N] of the short bearing at eccentricity ratio eps (section 12).
+    """Load capacity W [N] of the short bearing at eccentricity ratio eps (Ocvirk).
 
     W = mu U L^3 / (4 c^2) eps/(1-eps^2)^2 sqrt(pi^2 (1-eps^2) + 16 eps^2), U = omega_rel R.
 
@@ -404,7 +404,7 @@ def ocvirk_eccentricity(load_n: float, mu_pa_s: float, omega_rel_rad_s: float, r
 
 def ocvirk_friction_torque_nm(load_n: float, mu_pa_s: float, omega_rel_rad_s: float, radius_m: float,
                               length_m: float, clearance_m: float) -> float:
-    """Short-bearing friction torque [N m] (Couette + Poiseuille part) from the closed form of section 12.
+    """Short-bearing friction torque [N m] (Couette + Poiseuille part) from the Ocvirk closed form.
 
     T_f = 2 pi mu omega_rel R^3 L / (c sqrt(1 - eps^2)) + (eps c / 2) W sin(psi); at eps -> 0
     this is Petroff's torque.
@@ -1463,7 +1463,7 @@ def friction_torques(cfg: EngineConfig, crank_angle_rad, omega_rad_s, crank_pres
 # --------------------------------------------------------------------------------------
 
 def chen_flynn_fmep_pa(cfg: EngineConfig, peak_pressure_pa: float, speed_rpm: float) -> float:
-    """FMEP [Pa] = A + B p_max + C c_m + D c_m^2 (bar, bar, m/s), Chen-Flynn form (section 14).
+    """FMEP [Pa] = A + B p_max + C c_m + D c_m^2 (bar, bar, m/s), Chen-Flynn form.
 
     Parameters
     ----------

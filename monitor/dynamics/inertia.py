@@ -1,6 +1,6 @@
 """Angle-dependent inertia of the crank train, J(phi) and dJ/dphi.
 
-Model (PHYSICS_REFERENCES.md section 10, the dynamically equivalent slider-crank used by
+Model (the dynamically equivalent slider-crank used by
 Hafner & Maass): every conrod is replaced by two point masses that keep its mass and its
 centre of gravity,
 

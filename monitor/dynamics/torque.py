@@ -5,7 +5,7 @@ Each cylinder delivers ``pressure_pa`` on its own grid ``angle_atdc_deg`` = 0, h
 ``engine.firing_tdc_deg[i]`` (crank angle 0 = cylinder 1 firing TDC), so on the common
 crank-angle grid its pressure is p_i(phi) = trace_i((phi - phi_TDC,i) mod 720).
 
-Gas torque (PHYSICS_REFERENCES.md section 10, from the virtual work of the gas force
+Gas torque (from the virtual work of the gas force
 F = (p - p_cc) A_p on the piston moving with ds/dphi):
 
     T_G,i(phi) = (p_i(phi) - p_cc) * A_p * s'(phi - phi_TDC,i).

@@ -7,8 +7,8 @@
   m = 3.46 c_m^-0.225 (1 + sqrt(ignition advance))^0.35 (1 - k_RG x_RG) - 1.
   The paper prints k_RG = 128, which makes m negative for any realistic residual
   fraction (x_RG = 0.05 gives m ~ -22). We read the residual term as x_RG in per cent
-  times 0.0128, i.e. k_RG = 1.28 with x_RG as a mass fraction (PHYSICS_REFERENCES.md
-  section 2, reading (a)); it stays a parameter (``model.bonatesta_residual_coeff``).
+  times 0.0128, i.e. k_RG = 1.28 with x_RG as a mass fraction (the most plausible reading,
+  unconfirmed: the original text was not found); it stays a parameter (``model.bonatesta_residual_coeff``).
   ``c_m`` is the mean piston speed in m/s.
 * Lindstrom duration (paper eq. 12, after Lindstrom et al., SAE 2005-01-2106):
   duration = 23.7529 (3.51e-4 n + 5.71 - m) deg, n in rpm. The lean/rich correction

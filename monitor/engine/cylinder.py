@@ -14,8 +14,8 @@ Zones and equations
   composition, temperature T_u) and burned (Olikara-Borman equilibrium, T_b) at a common
   pressure. The first law for each zone, the ideal-gas law and V_u + V_b = V give a
   linear 2x2 system for dT_b/dtheta and dp/dtheta once dT_u/dtheta is expressed through
-  dp/dtheta (m_u cp_u dT_u = V_u dp - dQ_u + inflow terms), see PHYSICS_REFERENCES.md
-  section 7a; the pressure itself is recovered algebraically from the volume constraint,
+  dp/dtheta (m_u cp_u dT_u = V_u dp - dQ_u + inflow terms; Pischinger-type two-zone
+  balances); the pressure itself is recovered algebraically from the volume constraint,
   so the states can never violate it. The burn rate follows the Wiebe law applied to the
   mass still unburned: dm_b/dtheta = m_u (dx_b/dtheta)/(1 - x_b), which equals the usual
   m_c dx_b/dtheta without crevice flow and keeps m_u positive with it.
@@ -24,7 +24,7 @@ Zones and equations
   unburned to the burned zone at the unburned enthalpy.
 * Wall heat: Woschni during gas exchange, Chang et al. for IVC-EVO, both times the
   correction factor ``cf_heat``; the flux of each zone uses its own temperature and its
-  volume share of the wall area (a modelling choice, see PHYSICS_REFERENCES.md 7a).
+  volume share of the wall area (a modelling choice).
 * Crevice (Gatowski-type single volume at piston wall temperature in pressure equilibrium
   with the cylinder) and blow-by (ring-gap orifice to a 1 bar crankcase) in the closed
   part. Crevice gas flows out into the unburned zone while that zone holds more than 2 %

@@ -6,7 +6,7 @@ fixed element amounts. Equilibrium constants come by default from the NASA-9 sta
 energies (ln Kp = -sum nu_i g_i°/(R T), 1 bar standard state), which makes the composition
 thermodynamically consistent with the properties of :mod:`monitor.engine.thermo`. As an
 option (``kp_source="olikara_borman"``) the seven log10 Kp curve fits of Olikara & Borman
-(as reproduced in PHYSICS_REFERENCES.md section 7; partial pressures in atm, fitted for
+(as reproduced in public implementations; partial pressures in atm, fitted for
 600-4000 K) replace the NASA data for the reaction equilibria; the species properties
 (u, h) stay NASA-9.
 
@@ -67,7 +67,7 @@ KP_NASA9 = 0
 KP_OLIKARA_BORMAN = 1
 _KP_SOURCES = {"nasa9": KP_NASA9, "olikara_borman": KP_OLIKARA_BORMAN}
 
-#: Olikara-Borman fits, log10 Kp[atm] = A ln(T/1000) + B/T + C + D T + E T^2 (PHYSICS_REFERENCES §7).
+#: Olikara-Borman fits, log10 Kp[atm] = A ln(T/1000) + B/T + C + D T + E T^2 (Olikara & Borman 1975).
 #: Rows: 1/2 H2 = H, 1/2 O2 = O, 1/2 N2 = N, 1/2 H2 + 1/2 O2 = OH, 1/2 O2 + 1/2 N2 = NO,
 #: H2 + 1/2 O2 = H2O, CO + 1/2 O2 = CO2.
 OLIKARA_BORMAN_COEFFS = np.array([

@@ -1,4 +1,4 @@
-"""Gas flows through valves and the ring gap (PHYSICS_REFERENCES.md sections 8-9).
+"""Gas flows through valves and the ring gap (Heywood app. C; crevice after Wannatong [U]).
 
 * Valve flow: quasi-steady, one-dimensional isentropic compressible flow through an
   orifice with choking (Heywood, *ICE Fundamentals*, appendix C). Upstream stagnation
@@ -14,7 +14,7 @@
   pi D L at small lift, saturating at the port area pi D^2 / 4 at large lift, times a
   constant discharge coefficient (``model.*_discharge_coeff_max``, default 0.7). This
   smooth curve stands in for measured C_D(L/D) data, which the engine file lacks.
-* Ring gap blow-by (the Wannatong-type model reduced to one volume, see section 9):
+* Ring gap blow-by (the Wannatong-type model reduced to one volume; Wannatong's text was not found):
   cylinder -> crankcase through the top ring end gap, same orifice law with C_D 0.7.
 """
 from __future__ import annotations

@@ -2,8 +2,7 @@
 
 Angles are measured from the cylinder's own firing TDC, in radians unless a name says
 ``_deg``. The formulas are the exact slider-crank relations (Heywood, *Internal
-Combustion Engine Fundamentals*, ch. 2; derivatives checked symbolically in
-PHYSICS_REFERENCES.md section 10):
+Combustion Engine Fundamentals*, ch. 2; derivatives checked symbolically):
 
     s(phi)  = r (1 - cos phi) + l (1 - sqrt(1 - lam^2 sin^2 phi)),   lam = r / l
     V(phi)  = V_c + A_p s(phi)

@@ -1,4 +1,4 @@
-"""In-cylinder wall heat transfer coefficients (PHYSICS_REFERENCES.md sections 4-5).
+"""In-cylinder wall heat transfer coefficients (Woschni 1967, Chang et al. 2004).
 
 * Woschni (SAE 670931, 1967), used for gas exchange, in Pa units:
   h = 0.0130 B^-0.2 p^0.8 T^-0.53 w^0.8, w = C1 c_m + C2 (V_h T_1 / (p_1 V_1)) (p - p_mot),
