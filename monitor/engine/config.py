@@ -38,6 +38,11 @@ class EngineConfigError(ValueError):
 
 @dataclass(frozen=True)
 class EngineTable:
+    """The ``[engine]`` table: cylinders, geometry [mm], compression ratio, firing order.
+
+    Firing TDC angles in crank degrees (0 = cylinder 1); SI views as properties.
+    """
+
     name: str = "unnamed engine"
     cylinders: int = 4
     bore_mm: float = 80.5
@@ -87,6 +92,11 @@ class EngineTable:
 
 @dataclass(frozen=True)
 class ValvesTable:
+    """The ``[valves]`` table: valves per cylinder, diameters and maximum lifts [mm], timing.
+
+    Event angles in degrees of the cylinder's own cycle (0 = its firing TDC).
+    """
+
     intake_per_cylinder: int = 1
     exhaust_per_cylinder: int = 1
     intake_diameter_mm: float = 36.0
@@ -101,6 +111,12 @@ class ValvesTable:
 
 @dataclass(frozen=True)
 class MassesTable:
+    """The ``[masses]`` table: piston (with pin and rings) and conrod masses [kg].
+
+    Also the conrod's centre of gravity from the big-end centre [mm] and its moment of
+    inertia about that centre of gravity [kg m^2].
+    """
+
     piston_kg: float = 0.42
     conrod_kg: float = 0.58
     conrod_cg_from_big_end_mm: float = 38.0
@@ -109,6 +125,8 @@ class MassesTable:
 
 @dataclass(frozen=True)
 class InertiaTable:
+    """The ``[inertia]`` table: crankshaft, flywheel, shaft and dynamometer inertias [kg m^2]."""
+
     crankshaft: float = 0.018
     flywheel: float = 0.095
     shaft: float = 0.004
@@ -139,12 +157,21 @@ class WheelTable:
 
 @dataclass(frozen=True)
 class SensorTable:
+    """The ``[sensor]`` table: timer frequency [Hz] and counter width [bits] of the tooth times."""
+
     timer_hz: float = 80_000_000
     timer_bits: int = 32
 
 
 @dataclass(frozen=True)
 class FuelTable:
+    """The ``[fuel]`` table: name, formula (atoms per molecule), heating value, AFR, ethanol share.
+
+    The cycle model takes the lower heating value and the stoichiometric air/fuel ratio from
+    the NASA-9 surrogate of the formula (:mod:`monitor.engine.thermo`); the file's two values
+    (J/kg and kg/kg) are validated only.
+    """
+
     name: str = "gasoline (iso-octane surrogate)"
     formula: dict[str, float] = field(default_factory=lambda: {"C": 8.0, "H": 18.0})
     lower_heating_value: float = 44.0e6
@@ -154,6 +181,8 @@ class FuelTable:
 
 @dataclass(frozen=True)
 class WallsTable:
+    """The ``[walls]`` table: piston, liner and head wall temperatures [degC]; kelvin views."""
+
     piston_c: float = 250.0
     liner_c: float = 130.0
     head_c: float = 180.0
@@ -274,6 +303,8 @@ class ModelTable:
 
 @dataclass(frozen=True)
 class EngineConfig:
+    """A whole engine description: one validated dataclass per table, SI views as properties."""
+
     engine: EngineTable = field(default_factory=EngineTable)
     valves: ValvesTable = field(default_factory=ValvesTable)
     masses: MassesTable = field(default_factory=MassesTable)

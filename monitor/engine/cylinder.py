@@ -542,6 +542,12 @@ class ModelOptions:
 
 @dataclass
 class CycleResult:
+    """One simulated cycle: traces on 0..719 deg after firing TDC and scalar results (SI).
+
+    Pressures and mean effective pressures in Pa, temperatures in K, volume in m^3, masses
+    in kg, heat rates in J/deg, angles in degrees after firing TDC.
+    """
+
     angle_atdc_deg: np.ndarray
     pressure_pa: np.ndarray
     temperature_unburned_k: np.ndarray

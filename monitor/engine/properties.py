@@ -70,6 +70,12 @@ class GasTableError(ThermoError):
 
 @dataclass(frozen=True)
 class GasTables:
+    """Gas-property tables of one fuel at one lambda (layout in the module docstring).
+
+    Energies are absolute (NASA-9 basis), per kilogram of mixture; see
+    :func:`build_gas_tables`.
+    """
+
     lambda_: float
     fuel_mass_fraction: float        # kg fuel per kg fresh charge (fuel+air)
     lower_heating_value_j_kg: float  # of the fuel (vapour), from the NASA data
