@@ -86,8 +86,7 @@ def _fit_summary(f, truth_cyl) -> dict:
 
 
 def analyse(name: str, data: Path = DATA) -> dict:
-    from monitor.analysis import (_avg_pressure, complete_wheel_from_pressure, inputs_from_op, learn_wheel_errors,
-                                  segment_events)
+    from monitor.analysis import _avg_pressure, complete_wheel_from_pressure, learn_wheel_errors, segment_events
     from monitor.dynamics.friction import cam_lobes
     from monitor.engine.cylinder import CycleInputs, CycleModel, ModelOptions
     from monitor.identify.measurement import MeasurementOperator
@@ -95,6 +94,7 @@ def analyse(name: str, data: Path = DATA) -> dict:
     from monitor.identify.speed import SpeedFitOptions, SpeedModel, fit_speed
     from monitor.signal.chain import SignalOptions
     from monitor.signal.sync import WheelLayout
+    from monitor.worker import inputs_from_op
     from replay.mcap_io import read_recording
 
     rec = read_recording(data / f"{name}.mcap")

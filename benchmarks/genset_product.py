@@ -171,7 +171,7 @@ def pressure_box(engine_cfg, op_json: dict, compression_ratio: float | None) -> 
     """The box ``fit_pressure`` used (its defaults as ``monitor identify`` calls it): m and
     duration around ``fired_start_values`` of the segment's operating point, CF around 1,
     the offset around 0."""
-    from monitor.analysis import inputs_from_op
+    from monitor.worker import inputs_from_op
     from monitor.identify.pressure import fired_start_values
     from monitor.signal.types import OperatingPoint
 

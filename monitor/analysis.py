@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from .engine.config import EngineConfig
-from .engine.cylinder import CycleInputs
 from .signal.chain import AveragedCycle, SignalChain, SignalOptions
 from .signal.oplabel import ModeInference, infer_mode
 from .signal.types import DataLoss, EdgeBatch, OperatingPoint, PressureCycle
+from .worker import fired_reference_ripple, inputs_from_op
 
 SOURCES = ("speed", "pressure", "both")
 
@@ -140,6 +140,89 @@ def block_average(blocks, select: slice = slice(None),
     return om, lam, int(w.sum())
 
 
+def cycle_misfire_events(cycles: np.ndarray, cfg: EngineConfig, z_threshold: float = 8.0,
+                         pooled: bool = False) -> dict:
+    """Misfires: cycles whose speed gain over one cylinder's expansion stroke collapses.
+
+    Metric per cycle c and cylinder k: mean omega over 60..150 deg after TDC_k minus mean
+    omega over -60..0 deg; a robust z-score against the median and MAD of that cylinder
+    over all cycles; z below -``z_threshold`` is a misfire. Combustion variation (COV of
+    IMEP of a few per cent) stays within a few MAD, a missing combustion is tens of MAD.
+    The metric itself need not be positive: at high speed the reciprocating masses'
+    inertia torque outweighs the gas torque over these windows; a misfire lowers it.
+    ``pooled``: one MAD over all cylinders (deviations from each cylinder's median), for
+    few cycles (one block of 10), where a MAD of 10 values is itself uncertain.
+    """
+    c = np.asarray(cycles, dtype=float)
+    n_cyc, n_cyl = c.shape[0], cfg.engine.cylinders
+    # the cycles are consecutive in time: windows that cross a cycle boundary (cylinder 1
+    # fires at the boundary) take the neighbouring cycle's samples
+    series = c.ravel()
+    z = np.zeros((n_cyc, n_cyl))
+    dev = np.full((n_cyc, n_cyl), np.nan)
+    mads = np.full(n_cyl, np.nan)
+    for k, tdc in enumerate(cfg.engine.firing_tdc_deg):
+        i0 = np.arange(n_cyc) * 720 + int(round(tdc))
+        ok = (i0 - 60 >= 0) & (i0 + 151 <= series.size)
+        metric = np.full(n_cyc, np.nan)
+        for j in np.flatnonzero(ok):
+            metric[j] = series[i0[j] + 60:i0[j] + 151].mean() - series[i0[j] - 60:i0[j] + 1].mean()
+        m_ok = metric[np.isfinite(metric)]
+        if m_ok.size < 4:
+            continue
+        med = np.median(m_ok)
+        dev[:, k] = metric - med
+        mads[k] = 1.4826 * np.median(np.abs(m_ok - med))
+    floor = 1e-6 * abs(np.mean(c))
+    if pooled and np.isfinite(dev).sum() >= 4:
+        d = dev[np.isfinite(dev)]
+        mads = np.where(np.isfinite(mads), 1.4826 * np.median(np.abs(d)), np.nan)
+    for k in range(n_cyl):
+        if np.isfinite(mads[k]):
+            z[:, k] = np.where(np.isfinite(dev[:, k]), dev[:, k] / max(mads[k], floor), 0.0)
+    hits = z < -z_threshold
+    count = int(hits.sum())
+    cyls = {int(k + 1): int(hits[:, k].sum()) for k in range(n_cyl) if hits[:, k].any()}
+    score = float(np.sum(np.clip(-z[hits] / z_threshold, 0, 10))) if count else 0.0
+    text = (f"{count} misfire(s) in {n_cyc} cycles (robust z < -{z_threshold:g} of the expansion-stroke speed gain); "
+            f"per cylinder {cyls}; most extreme z = {z.min():.1f}")
+    return {"count": count, "cylinders": cyls, "cycle_has_misfire": hits.any(axis=1), "score": score, "text": text,
+            "z_min": float(z.min())}
+
+
+def drift_free_mean(cycles: np.ndarray, t_start_s: np.ndarray, keep: np.ndarray, window_deg: int = 30) -> dict:
+    """Mean cycle of the ``keep`` cycles with each cycle's slow speed drift removed.
+
+    A speed-controlled dynamometer answers a misfire (or any torque step) with a recovery
+    over a few cycles; in those cycles the speed ramps, and an average without the
+    misfiring cycles is no longer periodic (the ramps no longer cancel). The drift over
+    cycle c is the change of its start level to the next cycle's (mean over the first
+    ``window_deg`` degrees of both: same crank phase, so the engine's own ripple cancels);
+    a linear ramp of that size, centred on the cycle, is subtracted. Cycles without a
+    consecutive successor (end of the data, a gap) are left out. Returns
+    ``{"mean": (720,), "used": bool mask, "drift_rad_s": per-cycle drift (nan unused),
+    "cycles": the used cycles detrended (n_used, 720)}``.
+    """
+    c = np.asarray(cycles, float)
+    t = np.asarray(t_start_s, float)
+    keep = np.asarray(keep, bool)
+    n, npts = c.shape
+    if n < 2:
+        raise ValueError("drift_free_mean needs at least two consecutive cycles")
+    dt = np.diff(t)
+    period = float(np.median(dt))
+    consecutive = np.abs(dt - period) < 0.25 * period
+    level = c[:, :window_deg].mean(axis=1)
+    drift = np.full(n, np.nan)
+    drift[:-1] = np.where(consecutive, level[1:] - level[:-1], np.nan)
+    used = keep & np.isfinite(drift)
+    if not used.any():
+        raise ValueError("no kept cycle has a consecutive successor: the drift cannot be measured")
+    ramp = (np.arange(npts) + 0.5) / npts - 0.5
+    clean = c[used] - drift[used, None] * ramp[None, :]
+    return {"mean": clean.mean(axis=0), "used": used, "drift_rad_s": np.where(used, drift, np.nan), "cycles": clean}
+
+
 #: fewest cycles in a block for the misfire test (a robust scale from fewer is meaningless)
 MISFIRE_MIN_CYCLES = 6
 #: a block whose speed level moves by more than this fraction of its mean speed from its
@@ -161,10 +244,10 @@ def identification_block(cfg: EngineConfig, block: AveragedCycle, smoothing: flo
     start, a jump of about the ramp over the number of cycles, which the fit absorbs into
     the combustion parameters.
 
-    Misfires: ``diagnose.signatures.cycle_misfire_events`` on the block's cycles with the
+    Misfires: :func:`cycle_misfire_events` on the block's cycles with the
     robust scale pooled over the cylinders (a MAD of one block's 10 values per cylinder is
     itself uncertain). Drift: each kept cycle's start level to the next cycle's
-    (``diagnose.signatures.drift_free_mean``; the block's last cycle has no successor and is
+    (:func:`drift_free_mean`; the block's last cycle has no successor and is
     left out), removed as a linear ramp when misfires were found or the level moved by more than
     ``DRIFT_REL`` of the mean speed over the block, and each cycle's mean level brought to
     the block's (the scatter, ``omega_std_rad_s`` and ``noise_rad_s``, is then the engine's,
@@ -176,7 +259,6 @@ def identification_block(cfg: EngineConfig, block: AveragedCycle, smoothing: flo
     flags ``misfire_excluded`` and/or ``drift_removed``, the cycle-resolved traces those
     kept and detrended; {"count", "cylinders", "cycles_kept", "drift_rad_s", "text"}).
     """
-    from .diagnose.signatures import cycle_misfire_events, drift_free_mean
     from .signal.smoothing import periodic_smoothing_spline
 
     c = np.asarray(block.cycle_omega_rad_s, dtype=float)
@@ -238,19 +320,6 @@ def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
     order = np.argsort(values)
     v, c = values[order], np.cumsum(weights[order])
     return float(v[int(np.searchsorted(c, 0.5 * c[-1]))])
-
-
-def inputs_from_op(op: OperatingPoint, speed_rpm: float | None = None) -> CycleInputs:
-    kw = {}
-    if op.intake_pressure_pa is not None:
-        kw["intake_pressure_pa"] = op.intake_pressure_pa
-    if op.intake_temperature_k is not None:
-        kw["intake_temperature_k"] = op.intake_temperature_k
-    if op.ignition_deg_btdc is not None:
-        kw["ignition_deg_btdc"] = op.ignition_deg_btdc
-    if op.lambda_ is not None:
-        kw["lambda_"] = op.lambda_
-    return CycleInputs(speed_rpm=float(speed_rpm or op.speed_rpm or 3000.0), fired=op.mode == "fired", **kw)
 
 
 #: fewest cycles of a short block: at an operating-point change (and at the end of the
@@ -449,7 +518,6 @@ def _fired_ripple_for(cfg: EngineConfig, seg: Segment, cr: float) -> np.ndarray 
     speed (``worker.fired_reference_ripple``): the reference removed before learning the
     wheel while firing."""
     from .identify.cranking import cycle_mean_speed_rpm
-    from .worker import fired_reference_ripple
 
     if not seg.blocks:
         return None

@@ -242,10 +242,21 @@ class WorkItem:
             skipped_cycles=self.skipped_cycles + other.skipped_cycles, t_ready=max(self.t_ready, other.t_ready))
 
 
+def inputs_from_op(op: OperatingPoint, speed_rpm: float | None = None) -> CycleInputs:
+    kw = {}
+    if op.intake_pressure_pa is not None:
+        kw["intake_pressure_pa"] = op.intake_pressure_pa
+    if op.intake_temperature_k is not None:
+        kw["intake_temperature_k"] = op.intake_temperature_k
+    if op.ignition_deg_btdc is not None:
+        kw["ignition_deg_btdc"] = op.ignition_deg_btdc
+    if op.lambda_ is not None:
+        kw["lambda_"] = op.lambda_
+    return CycleInputs(speed_rpm=float(speed_rpm or op.speed_rpm or 3000.0), fired=op.mode == "fired", **kw)
+
+
 def inputs_for(op: OperatingPoint | None, fired: bool) -> CycleInputs:
     """Cycle inputs of an operating point (unknown fields: the model defaults)."""
-    from .analysis import inputs_from_op
-
     inp = inputs_from_op(op if op is not None else OperatingPoint(mode="fired"))
     return replace(inp, fired=fired)
 

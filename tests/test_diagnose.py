@@ -13,11 +13,12 @@ import random
 import numpy as np
 import pytest
 
+from monitor.analysis import cycle_misfire_events, drift_free_mean
 from monitor.diagnose.evaluate import fired_truth, gain_of, make_recording
 from monitor.diagnose.model import apply_torsion, crank_torsion_transfer, split_inertia, torsion_transfer
 from monitor.diagnose.run import diagnose_recording
-from monitor.diagnose.signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum,
-                                         pressure_channel_summary, pressure_imep, pressure_imep_targets)
+from monitor.diagnose.signatures import (load_ripple_line, order_spectrum, pressure_channel_summary, pressure_imep,
+                                         pressure_imep_targets)
 
 
 def test_a_level_trend_through_a_block_is_taken_out_of_its_mean_cycle():

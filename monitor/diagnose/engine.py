@@ -41,6 +41,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..analysis import block_average, cycle_misfire_events, drift_free_mean
 from ..engine.combustion import bonatesta_form_factor, lindstrom_duration_deg
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
@@ -48,11 +49,11 @@ from ..engine.geometry import Geometry
 from ..identify.lm import fit
 from ..identify.speed import smoothed_trace_dof, torque_sigma_nm
 from ..signal.smoothing import periodic_smoothing_spline
+from ..worker import inputs_from_op
 from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, runout_amplitude,
                     tooth_rms_deg, wheel_basis)
-from .signatures import (cycle_misfire_events, drift_free_mean, load_ripple_line, order_spectrum,
-                         pressure_channel_summary, pressure_imep, pressure_imep_targets, signature_text,
-                         window_energy)
+from .signatures import (load_ripple_line, order_spectrum, pressure_channel_summary, pressure_imep,
+                         pressure_imep_targets, signature_text, window_energy)
 
 CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
           "tooth_pitch", "runout", "load_ripple", "heat_transfer", "combustion_efficiency")
@@ -983,8 +984,6 @@ def _halves(blocks):
     """(A, B, all, lambda): A and B from the even and odd blocks, all three smoothed with the
     lambda of all blocks (one measurement operator for the three, ``analysis.block_average``),
     each block's level trend removed first (:func:`level_trend_removed`)."""
-    from ..analysis import block_average
-
     blocks = [level_trend_removed(b) for b in blocks]
     all_, lam, _ = block_average(blocks)
     a = block_average(blocks, slice(0, None, 2), lam)[0]
@@ -1007,7 +1006,6 @@ def diagnosis_input(cfg: EngineConfig, fired_segment, cranking_segment=None, mot
                     wheel_reference_cr: float | None = None) -> DiagnosisInput:
     """The :class:`DiagnosisInput` of analysis segments: halves A/B of the fired blocks,
     cycle-resolved traces, the motored and cranking phases where given."""
-    from ..analysis import inputs_from_op
     from ..identify.cranking import cycle_mean_speed_rpm
 
     blocks = fired_segment.blocks

@@ -39,7 +39,8 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     cr = None
     est = segs_raw = None
     if wheel_mode == "chain":
-        from ..analysis import inputs_from_op, learn_wheel_errors
+        from ..analysis import learn_wheel_errors
+        from ..worker import inputs_from_op
         from ..identify.cranking import fit_compression_ratio
         from ..identify.measurement import MeasurementOperator
 
