@@ -28,9 +28,8 @@ from scipy.integrate import solve_ivp
 from monitor.engine.config import load_engine
 from monitor.engine.cylinder import CycleModel
 from monitor.engine.geometry import Geometry, volume_array
-from monitor.identify.pressure import model_pressure_at
-from monitor.realengine.calibration import (CalibrationError, fit_motored_gain, gain_consistency, motored_inputs,
-                                            polytropic_fit)
+from monitor.identify.pressure import CalibrationError, model_pressure_at, polytropic_fit
+from monitor.realengine.calibration import fit_motored_gain, gain_consistency, motored_inputs
 from monitor.realengine.inertia import InertiaError, fit_rotating_inertia, gas_work_j
 
 ENGINE = Path(__file__).resolve().parents[1] / "monitor" / "engine" / "data" / "genset_gx200.toml"

@@ -22,15 +22,17 @@ that is needed.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.optimize import minimize_scalar
 
 from ..engine.combustion import bonatesta_form_factor, lindstrom_duration_deg
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
-from ..engine.geometry import Geometry
+from ..engine.geometry import Geometry, volume_array
 from .lm import FitResult, fit
 
 
@@ -128,6 +130,73 @@ class PressureFit:
                 "active_bounds": dict(self.fit.active_bounds), "offset_start": dict(self.offset_start)}
 
 
+class CalibrationError(ValueError):
+    """Input a calibration cannot use (what and why)."""
+
+
+def check_trace(angle_atdc_deg, pressure_v) -> tuple[np.ndarray, np.ndarray]:
+    """``(angle, signal)`` as float arrays: matching 1-D, at least 100 points, finite, angles
+    increasing; else :class:`CalibrationError`."""
+    a = np.asarray(angle_atdc_deg, dtype=np.float64)
+    v = np.asarray(pressure_v, dtype=np.float64)
+    if a.ndim != 1 or a.shape != v.shape or a.size < 100:
+        raise CalibrationError(f"need matching 1-D angle and voltage arrays (>= 100 points), got {a.shape} / {v.shape}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(v))):
+        raise CalibrationError("angle or voltage contains non-finite values")
+    if np.any(np.diff(a) <= 0):
+        raise CalibrationError("angles must increase")
+    return a, v
+
+
+@dataclass(frozen=True)
+class PolytropicFit:
+    """v = C' V^-n + v_0 over a compression window: ``exponent`` n, ``offset_v`` v_0, rms in V."""
+
+    exponent: float
+    offset_v: float
+    residual_rms_v: float
+    points: int
+
+
+def polytropic_fit(cfg: EngineConfig, angle_atdc_deg, pressure_v, *, tdc_shift_deg: float = 0.0,
+                   window_deg: tuple[float, float] = (-100.0, -30.0),
+                   exponent_bounds: tuple[float, float] = (1.0, 1.6), exponent: float | None = None,
+                   compression_ratio: float | None = None) -> PolytropicFit:
+    """Model-free offset of the compression stroke: p V^n = const (separable in (C', v_0) per n).
+
+    ``tdc_shift_deg`` moves the volume to the true TDC (same sign convention as
+    :func:`monitor.realengine.calibration.fit_motored_gain`). Needs only the geometry and the compression ratio
+    (``compression_ratio``; default the engine file's). ``exponent``: n held at this value
+    (then only (C', v_0) are fitted); None: n fitted inside ``exponent_bounds``. Works in the
+    unit of ``pressure_v`` (V or Pa: ``offset_v`` and ``residual_rms_v`` are in that unit).
+    """
+    a, v = check_trace(angle_atdc_deg, pressure_v)
+    m = (a >= window_deg[0]) & (a <= window_deg[1])
+    if m.sum() < 20:
+        raise CalibrationError(f"only {int(m.sum())} points in the compression window {window_deg}")
+    if exponent is not None and not (math.isfinite(exponent) and exponent > 0):
+        raise CalibrationError(f"exponent must be a positive number, got {exponent!r}")
+    geom = Geometry.from_config(cfg, compression_ratio)
+    vol = volume_array(np.radians(a[m] + tdc_shift_deg), geom)
+    vm = v[m]
+
+    def solve(n: float):
+        x = np.stack([vol ** -n, np.ones_like(vol)], axis=1)
+        coef, *_ = np.linalg.lstsq(x, vm, rcond=None)
+        r = vm - x @ coef
+        return coef, float(np.sqrt(np.mean(r * r)))
+
+    if exponent is None:
+        n = float(minimize_scalar(lambda n: solve(n)[1], bounds=exponent_bounds, method="bounded",
+                                  options={"xatol": 1e-5}).x)
+    else:
+        n = float(exponent)
+    (c1, v0), rms = solve(n)
+    if not c1 > 0:
+        raise CalibrationError("the compression window shows no pressure rise")
+    return PolytropicFit(exponent=n, offset_v=float(v0), residual_rms_v=rms, points=int(m.sum()))
+
+
 #: polytropic pegging window [deg ATDC]: the compression stroke about 100..40 deg before TDC
 #: (Randolph 1990, SAE 900170), after intake valve closing and before combustion; clipped to
 #: IVC + 10 deg and to the start of combustion - 5 deg where those are later / earlier
@@ -182,14 +251,12 @@ def polytropic_peg(cfg: EngineConfig, trace: PressureTrace, *, tdc_shift_deg: fl
     Fits p_meas = C V^-n + offset over the compression stroke (``window_deg``, clipped to
     IVC + 10 deg and ``soc_deg_atdc`` - 5 deg; V at the true TDC: angle + ``tdc_shift_deg``, as
     in :func:`fit_pressure`), separable in (C, offset) for each n
-    (:func:`monitor.realengine.calibration.polytropic_fit`). ``exponent`` None: n fitted in
+    (:func:`polytropic_fit`). ``exponent`` None: n fitted in
     :data:`PEG_EXPONENT_BOUNDS` (held at :data:`PEG_FALLBACK_EXPONENT` when the fit ends on a
     bound of them); a number: n held there. Model-free: needs the geometry and the
     compression ratio only (``compression_ratio``, default the engine file's). Raises
     ValueError when the window holds fewer than 20 samples or shows no pressure rise.
     """
-    from ..realengine.calibration import polytropic_fit  # the calibration module imports this one
-
     ivc = cfg.valves.intake_close_deg - 720.0
     w0 = max(float(window_deg[0]), ivc + 10.0)
     w1 = float(window_deg[1]) if soc_deg_atdc is None else min(float(window_deg[1]), float(soc_deg_atdc) - 5.0)

@@ -17,8 +17,9 @@ the genset, sets where TDC lies relative to the measured peak).
 
 Cross-checks that use the existing reference fit (:func:`monitor.identify.pressure.calibrate_motored`,
 which fits offset and shift for a *given* gain) and a model-free polytropic fit of the
-compression stroke (p V^n = C: v = C' V^-n + v_0, separable in (C', v_0) for each n),
-whose offset does not depend on the cycle model at all.
+compression stroke (p V^n = C: v = C' V^-n + v_0, separable in (C', v_0) for each n;
+:func:`monitor.identify.pressure.polytropic_fit`), whose offset does not depend on the cycle
+model at all.
 """
 from __future__ import annotations
 
@@ -30,15 +31,10 @@ from scipy.optimize import minimize_scalar
 
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
-from ..engine.geometry import Geometry, volume_array
-from ..identify.pressure import PressureTrace, calibrate_motored, closed_window, model_pressure_at
+from ..identify.pressure import (CalibrationError, PressureTrace, calibrate_motored, check_trace, closed_window,
+                                 model_pressure_at)
 
-__all__ = ["CalibrationError", "MotoredGainFit", "fit_motored_gain", "gain_consistency", "PolytropicFit",
-           "polytropic_fit", "cycle_offsets_v", "motored_inputs"]
-
-
-class CalibrationError(ValueError):
-    """Input a calibration cannot use (what and why)."""
+__all__ = ["MotoredGainFit", "fit_motored_gain", "gain_consistency", "cycle_offsets_v", "motored_inputs"]
 
 
 def motored_inputs(speed_rpm: float, intake_pressure_pa: float = 1.0e5,
@@ -78,18 +74,6 @@ class MotoredGainFit:
         return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
 
 
-def _check_trace(angle_atdc_deg, pressure_v) -> tuple[np.ndarray, np.ndarray]:
-    a = np.asarray(angle_atdc_deg, dtype=np.float64)
-    v = np.asarray(pressure_v, dtype=np.float64)
-    if a.ndim != 1 or a.shape != v.shape or a.size < 100:
-        raise CalibrationError(f"need matching 1-D angle and voltage arrays (>= 100 points), got {a.shape} / {v.shape}")
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(v))):
-        raise CalibrationError("angle or voltage contains non-finite values")
-    if np.any(np.diff(a) <= 0):
-        raise CalibrationError("angles must increase")
-    return a, v
-
-
 def fit_motored_gain(cfg: EngineConfig, angle_atdc_deg, pressure_v, speed_rpm: float, *,
                      intake_pressure_pa: float = 1.0e5, intake_temperature_k: float = 300.0,
                      shift_bounds_deg: tuple[float, float] = (-6.0, 6.0),
@@ -100,7 +84,7 @@ def fit_motored_gain(cfg: EngineConfig, angle_atdc_deg, pressure_v, speed_rpm: f
     ``speed_rpm``: its mean speed. Raises :class:`CalibrationError` when the trace has no
     compression (the fitted gain is not positive).
     """
-    a, v = _check_trace(angle_atdc_deg, pressure_v)
+    a, v = check_trace(angle_atdc_deg, pressure_v)
     if not 50.0 <= speed_rpm <= 10000.0:
         raise CalibrationError(f"speed_rpm must be in [50, 10000], got {speed_rpm}")
     res = CycleModel(cfg, options).run(motored_inputs(speed_rpm, intake_pressure_pa, intake_temperature_k))
@@ -147,7 +131,7 @@ def gain_consistency(cfg: EngineConfig, angle_atdc_deg, pressure_v, speed_rpm: f
     ``swing_model_pa`` (the model's) and ``bdc_pressure_pa`` (the calibrated trace at intake
     BDC, -180 deg; the model has about the intake pressure there).
     """
-    a, v = _check_trace(angle_atdc_deg, pressure_v)
+    a, v = check_trace(angle_atdc_deg, pressure_v)
     inputs = motored_inputs(speed_rpm, intake_pressure_pa, intake_temperature_k)
     model = CycleModel(cfg).run(inputs)
     out = []
@@ -160,55 +144,6 @@ def gain_consistency(cfg: EngineConfig, angle_atdc_deg, pressure_v, speed_rpm: f
                     "swing_model_pa": float(model.pressure_pa.max() - model.pressure_pa.min()),
                     "bdc_pressure_pa": float(np.interp(-180.0, a, v) * g * 1e5 - cm.offset_pa)})
     return out
-
-
-@dataclass(frozen=True)
-class PolytropicFit:
-    """v = C' V^-n + v_0 over a compression window: ``exponent`` n, ``offset_v`` v_0, rms in V."""
-
-    exponent: float
-    offset_v: float
-    residual_rms_v: float
-    points: int
-
-
-def polytropic_fit(cfg: EngineConfig, angle_atdc_deg, pressure_v, *, tdc_shift_deg: float = 0.0,
-                   window_deg: tuple[float, float] = (-100.0, -30.0),
-                   exponent_bounds: tuple[float, float] = (1.0, 1.6), exponent: float | None = None,
-                   compression_ratio: float | None = None) -> PolytropicFit:
-    """Model-free offset of the compression stroke: p V^n = const (separable in (C', v_0) per n).
-
-    ``tdc_shift_deg`` moves the volume to the true TDC (same sign convention as
-    :func:`fit_motored_gain`). Needs only the geometry and the compression ratio
-    (``compression_ratio``; default the engine file's). ``exponent``: n held at this value
-    (then only (C', v_0) are fitted); None: n fitted inside ``exponent_bounds``. Works in the
-    unit of ``pressure_v`` (V or Pa: ``offset_v`` and ``residual_rms_v`` are in that unit).
-    """
-    a, v = _check_trace(angle_atdc_deg, pressure_v)
-    m = (a >= window_deg[0]) & (a <= window_deg[1])
-    if m.sum() < 20:
-        raise CalibrationError(f"only {int(m.sum())} points in the compression window {window_deg}")
-    if exponent is not None and not (math.isfinite(exponent) and exponent > 0):
-        raise CalibrationError(f"exponent must be a positive number, got {exponent!r}")
-    geom = Geometry.from_config(cfg, compression_ratio)
-    vol = volume_array(np.radians(a[m] + tdc_shift_deg), geom)
-    vm = v[m]
-
-    def solve(n: float):
-        x = np.stack([vol ** -n, np.ones_like(vol)], axis=1)
-        coef, *_ = np.linalg.lstsq(x, vm, rcond=None)
-        r = vm - x @ coef
-        return coef, float(np.sqrt(np.mean(r * r)))
-
-    if exponent is None:
-        n = float(minimize_scalar(lambda n: solve(n)[1], bounds=exponent_bounds, method="bounded",
-                                  options={"xatol": 1e-5}).x)
-    else:
-        n = float(exponent)
-    (c1, v0), rms = solve(n)
-    if not c1 > 0:
-        raise CalibrationError("the compression window shows no pressure rise")
-    return PolytropicFit(exponent=n, offset_v=float(v0), residual_rms_v=rms, points=int(m.sum()))
 
 
 def cycle_offsets_v(cfg: EngineConfig, fit: MotoredGainFit, angle_atdc_deg, cycles_v, *,

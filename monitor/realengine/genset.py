@@ -14,7 +14,8 @@ import numpy as np
 
 from ..engine.config import EngineConfig
 from ..signal.daq import tooth_intervals
-from .calibration import CalibrationError, MotoredGainFit, cycle_offsets_v, fit_motored_gain, polytropic_fit
+from ..identify.pressure import CalibrationError, polytropic_fit
+from .calibration import MotoredGainFit, cycle_offsets_v, fit_motored_gain
 from .inertia import InertiaFit, fit_rotating_inertia
 
 __all__ = ["MotoredRecord", "motored_cycles", "calibrate_record", "RecordCalibration", "record_inertia"]
