@@ -50,9 +50,9 @@ demo: $(STAMP)
 	$(VENV)/bin/monitor replay recordings/m202_3000rpm_wot.mcap --log out/demo --overwrite-log --save out/demo.rrd --diagnose-every 2
 
 diagnose-eval: $(STAMP)
-	$(PY) -m monitor.diagnose.evaluate --n 50 --out benchmarks/results/diagnose_eval
-	$(PY) -m monitor.diagnose.evaluate --n 20 --variant other --out benchmarks/results/diagnose_eval_other
-	$(PY) -m monitor.diagnose.evaluate --n 20 --variant production --out benchmarks/results/diagnose_eval_production
+	$(PY) -m monitor.evaluate.diagnosis --n 50 --out benchmarks/results/diagnose_eval
+	$(PY) -m monitor.evaluate.diagnosis --n 20 --variant other --out benchmarks/results/diagnose_eval_other
+	$(PY) -m monitor.evaluate.diagnosis --n 20 --variant production --out benchmarks/results/diagnose_eval_production
 
 # the 8 foreign-bench recordings (../shared/data/foreign-bench, not in the repository; skipped when absent)
 foreign-eval: $(STAMP)

@@ -17,7 +17,7 @@ def run(quick: bool = False) -> dict:
     from monitor.engine.config import load_engine
     from monitor.engine.cylinder import CycleInputs
     from monitor.identify.cranking import cycle_mean_speed_rpm
-    from monitor.identify.experiments import NOMINAL, START_FACTORS, truth_parameters
+    from monitor.evaluate.experiments import NOMINAL, START_FACTORS, truth_parameters
     from monitor.identify.speed import PARAMS, SpeedFitOptions, SpeedModel, fit_speed
 
     cfg = load_engine()

@@ -28,7 +28,7 @@ CASES = (
 
 
 def run_case(name: str, hidden: dict, seed: int, workdir: Path, speed_rpm: float = 3000.0, load: float = 1.0) -> dict:
-    from monitor.diagnose.evaluate import fired_truth, make_recording, parameter_error
+    from monitor.evaluate.diagnosis import fired_truth, make_recording, parameter_error
     from monitor.diagnose.run import diagnose_recording
 
     t0 = time.perf_counter()

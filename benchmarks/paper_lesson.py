@@ -34,7 +34,7 @@ def make(path: Path, speed_rpm: float, seed: int) -> dict:
     from monitor.bench.output import write_recording
     from monitor.bench.runner import run_session
     from monitor.bench.session import Phase, SessionSpec
-    from monitor.diagnose.evaluate import USUAL
+    from monitor.evaluate.diagnosis import USUAL
     from monitor.engine.config import load_engine
 
     effects = dict(USUAL, friction=FRICTION_LEVEL, friction_ring=RING_SCALE)

@@ -1,6 +1,6 @@
 """Diagnosis (issue 7): signature functions, and hidden-effect tests on bench recordings.
 
-The hidden effect of each recording is drawn by ``monitor.diagnose.evaluate.draw_effect``
+The hidden effect of each recording is drawn by ``monitor.evaluate.diagnosis.draw_effect``
 from a seeded generator the diagnosis never sees, on top of the usual imperfections
 (quantisation, 10 ns jitter, 0.01 deg tooth errors, 1e-4 run-out, 3 % COV). The full
 set (every cause at two operating points) is slow and runs with ``make test-slow``;
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from monitor.analysis import cycle_misfire_events, drift_free_mean
-from monitor.diagnose.evaluate import fired_truth, gain_of, make_recording
+from monitor.evaluate.diagnosis import fired_truth, gain_of, make_recording
 from monitor.diagnose.model import apply_torsion, crank_torsion_transfer, split_inertia, torsion_transfer
 from monitor.diagnose.run import diagnose_recording
 from monitor.diagnose.signatures import (load_ripple_line, order_spectrum, pressure_channel_summary, pressure_imep,
@@ -179,7 +179,7 @@ def test_hidden_effect_on_a_recording_like_those_from_elsewhere(tmp_path, cause)
     """Issue 15: the bench's recordings like the foreign ones (no motored phase, 6 cranking
     cycles, a production wheel of 0.03 deg rms and 0.04 deg run-out, 8 s fired): a clean one
     is 'none' (the normal wheel is learned while firing, not named), a misfire is named."""
-    from monitor.diagnose.evaluate import PRODUCTION, PRODUCTION_SESSION
+    from monitor.evaluate.diagnosis import PRODUCTION, PRODUCTION_SESSION
 
     path = tmp_path / f"{cause}.mcap"
     truth = make_recording(path, cause, 31 + len(cause), 3000.0, 1.0, usual=PRODUCTION, **PRODUCTION_SESSION)

@@ -142,7 +142,7 @@ def test_the_node_fits_the_burning_cycles_of_a_misfiring_engine(tmp_path):
     block's fit within 6 % of the truth in m and 2 % in duration (the same bench without
     the misfire: 1-3 % and 1 %); before this rule the blocks with a misfire were smoothed
     flat and kept m 36 % high."""
-    from monitor.diagnose.evaluate import fired_truth, make_recording
+    from monitor.evaluate.diagnosis import fired_truth, make_recording
     from monitor.node import Node, NodeOptions
     from monitor.sinks.headless import HeadlessLog
     from replay.player import Player

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from monitor.engine.cylinder import CycleInputs, CycleModel
-from monitor.identify import experiments as ex
+from monitor.evaluate import experiments as ex
 from monitor.identify.cranking import CrankingModel, fit_compression_ratio
 from monitor.identify.lm import fit
 from monitor.identify.pressure import PressureTrace, calibrate_motored, fit_pressure, model_pressure_at

@@ -16,7 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.engine.config import load_engine
-    from monitor.identify.experiments import run_all
+    from monitor.evaluate.experiments import run_all
 
     cfg = load_engine(args.engine)
     res = run_all(cfg, noise_study=not args.no_noise_study)

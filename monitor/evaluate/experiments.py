@@ -18,15 +18,15 @@ truth (m -10 %, duration +4 %, CF +20 %).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
-from .cranking import CrankingModel, fit_compression_ratio
-from .measurement import MeasurementOperator
-from .speed import PARAMS, SpeedFitOptions, SpeedModel, fit_speed
+from ..identify.cranking import CrankingModel, fit_compression_ratio
+from ..identify.measurement import MeasurementOperator
+from ..identify.speed import PARAMS, SpeedFitOptions, SpeedModel, fit_speed
 
 NOMINAL = {"form_factor": 4.03, "duration_deg": 63.4, "cf_heat": 1.0}
 TRUTH_FACTORS = [(1.00, 1.00, 1.00), (1.05, 0.97, 1.10), (0.95, 1.02, 0.90), (1.02, 1.00, 1.05)]

@@ -1,6 +1,6 @@
 """Hidden-effect evaluation: bench recordings with one effect hidden (drawn and sized by a
 seeded random draw), on top of the usual bench imperfections, diagnosed blind; writes a
-confusion table. ``python -m monitor.diagnose.evaluate --n 50 --out DIR`` (make diagnose-eval).
+confusion table. ``python -m monitor.evaluate.diagnosis --n 50 --out DIR`` (make diagnose-eval).
 
 Usual imperfections in every recording: 80 MHz quantisation, 10 ns jitter, 0.01 deg rms
 tooth errors, 1e-4 run-out, 3 % cycle-to-cycle COV of the form factor. Sessions: cranking
