@@ -4,8 +4,8 @@ rerun sink; the block records unchanged; a failing diagnosis reported, the node 
 
 The replays use a stand-in identifier (every block ``ok``, no fit): the diagnosis works on the
 signal chain's averaged blocks, not on the fits, and the full fits would cost ~15 s per
-replay here. Which blocks a diagnosis gets depends only on block counts, so the runs are
-deterministic apart from how many due diagnoses find the previous one still running.
+replay here. Which blocks a diagnosis gets depends only on block counts, and with
+``overflow="wait"`` every due diagnosis runs, so the runs are deterministic.
 """
 from __future__ import annotations
 
@@ -85,8 +85,8 @@ def test_diagnosis_records_arrive_in_the_headless_log(on_run):
     lines = [json.loads(x) for x in (log / "diagnoses.jsonl").read_text().splitlines()]
     assert lines == read_diagnoses(log)
     assert len(lines) >= 1 and all(r["type"] == "diagnosis" for r in lines)
-    # every due diagnosis either ran or was skipped because the previous one still ran
-    assert d["due"] == 2 and d["ok"] + d["failed"] + d["skipped_busy"] == d["due"]
+    # overflow="wait": every due diagnosis ran (none skipped because the previous one still ran)
+    assert d["due"] == 2 and d["ok"] == d["due"] and d["skipped_busy"] == 0
     assert d["ok"] == len(lines) and d["failed"] == 0 and d["late"] == 0 and d["abandoned"] == 0
     fired_ok = sorted({r["block_index"] for r in read_rows(log) if r["mode"] == "fired" and r["status"] == "ok"})
     assert len(fired_ok) >= 2 * EVERY
@@ -124,7 +124,7 @@ def test_diagnosis_records_arrive_in_the_headless_log(on_run):
     assert all(t["verdict"] == "none" for t in tab if t["diagnosis_index"] == 0)
     assert [t["finding_rank"] for t in tab if t["diagnosis_index"] == 0] == list(range(1, len(causes) + 1))
     # the run summary (summary.json of the log too) names the last verdict
-    assert d["last"]["verdict"] == "none" and d["last"]["blocks_used"] == EVERY
+    assert d["last"]["verdict"] == "none" and d["last"]["blocks_used"] == 2 * EVERY
     assert json.loads((log / "summary.json").read_text())["run"]["diagnosis"]["ok"] == d["ok"]
 
 
@@ -161,7 +161,7 @@ def test_a_failing_diagnosis_is_reported_and_the_node_goes_on(off_run, tmp_path,
     d = s["diagnosis"]
     recs = read_diagnoses(tmp_path / "log")
     assert calls and d["failed"] == len(recs) == len(calls) >= 1 and d["ok"] == 0
-    assert d["failed"] + d["skipped_busy"] == d["due"] == 2
+    assert d["failed"] == d["due"] == 2 and d["skipped_busy"] == 0
     for r in recs:
         assert r["type"] == "diagnosis" and r["status"] == "failed" and r["verdict"] is None
         assert "FloatingPointError: injected diagnosis failure" in r["error"] and "in boom" in r["error"]

@@ -122,3 +122,21 @@ def test_block_order_waits_for_room_when_asked():
 def test_reorder_blocks_is_validated():
     with pytest.raises(NodeError, match="reorder_blocks"):
         NodeOptions(reorder_blocks=0)
+
+
+def test_the_diagnoses_of_a_replay_do_not_depend_on_timing(tmp_path):
+    # overflow="wait": every due diagnosis runs (none skipped because the previous one was
+    # still running), so two replays write the same diagnoses
+    from monitor.sinks.headless import HeadlessLog, read_diagnoses
+    from replay.player import Player
+
+    runs = []
+    for name in ("a", "b"):
+        node = Node(sink=HeadlessLog(tmp_path / name, print_summary=False),
+                    options=NodeOptions(overflow="wait", cycles_per_block=CYCLES, diagnose_every_blocks=3),
+                    identifier_factory=QuickIdentifier)
+        d = node.run(Player(RECORDING))["diagnosis"]
+        assert d["due"] == d["ok"] == 2 and d["skipped_busy"] == 0
+        runs.append([{k: v for k, v in r.items() if k not in ("wall_time_s", "latency_s")}
+                     for r in read_diagnoses(tmp_path / name)])
+    assert runs[0] == runs[1] and len(runs[0]) == 2

@@ -210,6 +210,27 @@ def test_existing_log_policies(tmp_path):
         HeadlessLog(d, if_exists="keep")
 
 
+def test_the_running_table_and_the_table_of_the_rows_are_one_computation():
+    """The node's running table (block by block) and the log's at close (from the rows)
+    are the same numbers; the statistics are numpy's to rounding; blocks are counted once
+    each, also when a log appended to another repeats block indices."""
+    from monitor.sinks.summary import SummaryTable
+
+    blocks = [synthetic_block(k, seed=3) for k in range(6)] + [synthetic_block(6, status="failed")]
+    running = SummaryTable()
+    for b in blocks:
+        running.add(b)
+    rows = [r for b in blocks for r in b.to_rows()]
+    assert json.dumps(running.table()) == json.dumps(summarize_rows(rows))
+    cyl1 = summarize_rows(rows)[0]
+    ff = np.array([r["form_factor"] for r in rows if r["cylinder"] == 1 and r["status"] == "ok"])
+    assert cyl1["n_form_factor"] == ff.size == 6 and cyl1["blocks_ok"] == 6
+    assert cyl1["form_factor_mean"] == pytest.approx(ff.mean(), rel=1e-12)
+    assert cyl1["form_factor_std"] == pytest.approx(ff.std(ddof=1), rel=1e-9)
+    eng = summarize_rows(rows + rows)[-1]  # if_exists="append": the same indices again
+    assert eng["blocks_ok"] == 12 and eng["blocks_failed"] == 2 and eng["blocks_total"] == 14
+
+
 def test_summary_without_results():
     table = summarize_rows([{"block_index": 0, "status": "failed", "cylinder": 0},
                             {"block_index": 1, "status": "skipped", "cylinder": 0}])

@@ -5,8 +5,7 @@ Pipeline::
 
     source (CAN bus / recording player)  --events-->  Node.process()      [caller's thread]
         -> SignalChain.feed()  -> averaged blocks -> WorkItem -> BlockQueue (bounded)
-    BlockQueue -> Worker thread -> Identifier.identify() -> BlockResult -> sinks
-
+    BlockQueue -> Worker thread -> Identifier.identify() -> BlockResult -> BlockOrder -> sinks
 
 The worker is a thread: the project's numba kernels (signal chain, cycle model, crank
 dynamics) run with ``nogil=True``, so acquisition and identification overlap on two
@@ -21,18 +20,18 @@ memory survives). A worker thread that dies outright (a test hook raises
 :class:`~monitor.worker.WorkerKilled`) is detected by the supervisor on the next event;
 its block in flight is reported failed and a new thread is started.
 
-Modules by responsibility: :mod:`.options` (settings, hooks), :mod:`.core` (the driver:
-events in, lifecycle, summary), :mod:`.queue` (the queue to the worker and the order of
-the results coming back), :mod:`.oppoint` (operating points, block gating),
-:mod:`.wheel` (online wheel learning), :mod:`.diagnosis` (the periodic diagnosis),
-:mod:`.fanout` (results and events to the sinks, sink errors isolated), :mod:`.stats`
-(running statistics) and :mod:`.edges` (bench clock, raw speed trace).
+Modules: :mod:`.options` (settings, hooks), :mod:`.core` (the driver: events in, lifecycle,
+summary), :mod:`.queue` (to the worker and back in block order), :mod:`.oppoint`
+(operating points, block gating), :mod:`.wheel` (online wheel learning), :mod:`.diagnosis`
+(the periodic diagnosis), :mod:`.fanout` (to the sinks, their errors isolated; latency
+statistics) and :mod:`.edges` (bench clock, raw speed trace).
 """
+from ..sinks.summary import SummaryTable as RunningSummary
+from ..sinks.summary import format_summary as format_table
 from .core import Node
 from .edges import BenchClock, RawSpeedTrace
 from .options import OVERFLOW_POLICIES, NodeError, NodeHooks, NodeOptions
 from .queue import BlockOrder, BlockQueue
-from .stats import RunningSummary, format_table
 
 __all__ = ["Node", "NodeOptions", "NodeHooks", "NodeError", "BlockQueue", "BlockOrder", "BenchClock", "RawSpeedTrace",
            "RunningSummary", "format_table", "OVERFLOW_POLICIES"]

@@ -7,10 +7,12 @@ and to those of the session's latest cranking and motored phases. Every
 ``diagnose_every_blocks`` new fired blocks it hands a snapshot to a diagnosis thread of its
 own (raised nice value), which runs :func:`monitor.diagnose.engine.diagnose_segments` on
 it and delivers a :class:`~monitor.results.DiagnosisResult` to the sinks
-(``log_diagnosis``). The signal chain and the worker never wait for it; a diagnosis due
-while the previous one runs is skipped (``diagnosis.skipped_busy`` in the summary); an
-exception gives a ``failed`` record and a ``diagnosis_failure`` event. :meth:`Node.close`
-waits for a running diagnosis like for the worker (``drain_timeout_s``).
+(``log_diagnosis``). The worker never waits for it; a diagnosis due while the previous one
+runs is skipped (``diagnosis.skipped_busy`` in the summary), except with
+``overflow="wait"``: there the acquisition waits for it, so a replay makes the same
+diagnoses whatever the machine's load. An exception gives a ``failed`` record and a
+``diagnosis_failure`` event. :meth:`Node.close` waits for a running diagnosis like for the
+worker (``drain_timeout_s``).
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ from ..results import DiagnosisResult
 from ..signal.chain import AveragedCycle
 from ..signal.types import OperatingPoint
 from ..worker import WorkItem
-from .stats import Latency
+from .fanout import Latency
 
 log = logging.getLogger("monitor.node")
 
@@ -84,19 +86,20 @@ class DiagnosisScheduler:
     def _diag_submit(self, due: WorkItem) -> None:
         from ..diagnose.online import DiagnosisSnapshot
 
+        if self.options.overflow == "wait":
+            self.diagnosis.wait(None)  # a replay that waits for the worker runs every due diagnosis too
         if self.diagnosis.busy:
             with self._lock:
                 self.counts["diagnoses_skipped_busy"] += 1
             return
         fired = list(self._diag_fired)
-        phases = {m: (op, list(blocks)) for m, (_, op, blocks) in self._diag_phases.items()}
+        (cranking_op, cranking), (motored_op, motored) = (
+            (ph[1], list(ph[2])) if ph else (None, []) for ph in map(self._diag_phases.get, ("cranking", "motored")))
         snap = DiagnosisSnapshot(index=self._diag_index, cfg=self.cfg, op_id=due.op_id, fired_op=due.op,
                                  fired=[b for b, _ in fired], block_indices=[int(b.block_index) for b, _ in fired],
                                  t_start_ns=int(fired[0][1].t_start_ns), t_end_ns=int(fired[-1][1].t_end_ns),
-                                 cranking=phases.get("cranking", (None, []))[1],
-                                 cranking_op=phases.get("cranking", (None, []))[0],
-                                 motored=phases.get("motored", (None, []))[1],
-                                 motored_op=phases.get("motored", (None, []))[0], t_due=due.t_ready,
+                                 cranking=cranking, cranking_op=cranking_op, motored=motored, motored_op=motored_op,
+                                 t_due=due.t_ready,
                                  # the contamination model needs the wheel learned in this one phase
                                  wheel_reference_cr=self._wheel_reference_cr if self.wheel_phases == 1 else None,
                                  wheel_estimate=self._applied_wheel_estimate())
@@ -140,16 +143,10 @@ class DiagnosisScheduler:
             self._diag_closed = True
 
     def _diagnosis_summary(self) -> dict:
-        c = self.counts
         last = self.last_diagnosis
-        out = {"every_blocks": self.options.diagnose_every_blocks or 0, "max_blocks": self.options.diagnose_max_blocks,
-               "due": c["diagnoses_due"], "started": c["diagnoses_started"], "ok": c["diagnoses_ok"],
-               "failed": c["diagnoses_failed"], "skipped_busy": c["diagnoses_skipped_busy"],
-               "abandoned": c["diagnoses_abandoned"], "late": c["diagnoses_late"],
-               "wall_time": self.diagnosis_time.to_json(), "priority_lowered": self.diagnosis.priority_lowered,
-               "last": None}
-        if last is not None:
-            out["last"] = {"diagnosis_index": last.diagnosis_index, "status": last.status, "verdict": last.verdict,
-                           "t_ns": last.t_ns, "op_id": last.op_id, "blocks_used": last.blocks_used,
-                           "wall_time_s": last.wall_time_s, "error": last.error}
-        return out
+        return {"every_blocks": self.options.diagnose_every_blocks or 0, "max_blocks": self.options.diagnose_max_blocks,
+                **{k: self.counts[f"diagnoses_{k}"] for k in ("due", "started", "ok", "failed", "skipped_busy",
+                                                               "abandoned", "late")},
+                "wall_time": self.diagnosis_time.to_json(), "priority_lowered": self.diagnosis.priority_lowered,
+                "last": None if last is None else {k: getattr(last, k) for k in (
+                    "diagnosis_index", "status", "verdict", "t_ns", "op_id", "blocks_used", "wall_time_s", "error")}}

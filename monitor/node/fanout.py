@@ -1,23 +1,47 @@
 """Results and events to the sinks: a sink error is counted and reported once, never
-allowed to stop the node; block results leave in block order (:class:`~.queue.BlockOrder`)."""
+allowed to stop the node; block results leave in block order (:class:`~.queue.BlockOrder`);
+their latency statistics."""
 from __future__ import annotations
 
+import collections
 import logging
+import statistics
 import time
 
 from ..results import BlockResult
+from ..sinks.summary import SummaryTable
 from ..worker import WorkItem, base_result
 from .queue import BlockOrder
-from .stats import Latency, RunningSummary
 
 log = logging.getLogger("monitor.node")
+
+
+class Latency:
+    """Bounded record of latencies: count, max, and the last 4096 for median / p95."""
+
+    def __init__(self) -> None:
+        self.recent: collections.deque[float] = collections.deque(maxlen=4096)
+        self.count = 0
+        self.max = 0.0
+
+    def add(self, v: float) -> None:
+        self.recent.append(v)
+        self.count += 1
+        self.max = max(self.max, v)
+
+    def to_json(self) -> dict:
+        r = sorted(self.recent)
+        if not r:
+            return {"count": 0}
+        return {"count": self.count, "median_s": statistics.median(r), "p95_s": r[min(len(r) - 1, int(0.95 * len(r)))],
+                "max_s": self.max}
 
 
 class SinkFanout:
     """:class:`~monitor.node.Node` part: sink calls, events, block results."""
 
     def _init_fanout(self) -> None:
-        self.summary_table = RunningSummary()
+        self.summary_table = SummaryTable()
         self.latency = Latency()
         self.fit_time = Latency()
         self.sink_errors = 0
@@ -48,15 +72,10 @@ class SinkFanout:
     def _skip(self, item: WorkItem, why: str, counter: str) -> None:
         with self._lock:
             self.counts[counter] += len(item.block_indices)  # chain blocks, not queue items
-        res = base_result(item, status="skipped", warnings=[why])
-        self._publish(res, item)
-        for idx in item.block_indices[1:]:
-            self._publish(base_result(item, status="skipped", warnings=[why]), item, index=idx)
-
-    def _publish(self, res: BlockResult, item: WorkItem, index: int | None = None) -> None:
-        if index is not None:
-            res.block_index = int(index)
-        self._order.put(res)
+        for idx in item.block_indices:
+            res = base_result(item, status="skipped", warnings=[why])
+            res.block_index = int(idx)
+            self._order.put(res)
 
     def _emit(self, res: BlockResult) -> None:
         """A result in block order (:class:`BlockOrder`): counted, to the sinks, to the hook."""
@@ -90,9 +109,8 @@ class SinkFanout:
                 self.fit_time.add(res.fit_wall_time_s)
         if failure is not None:
             self.event("worker_failure", f"block {item.block_index}: {failure}", item.t_end_ns)
-        self._publish(res, item)
+        self._order.put(res)
         for idx in extra:
-            m = base_result(item, status="merged",
-                            warnings=[f"merged into the result of block {item.block_index}"])
-            m.omega_meas_rad_s = res.omega_meas_rad_s
-            self._publish(m, item, index=idx)
+            m = base_result(item, status="merged", warnings=[f"merged into the result of block {item.block_index}"])
+            m.omega_meas_rad_s, m.block_index = res.omega_meas_rad_s, int(idx)
+            self._order.put(m)

@@ -50,16 +50,7 @@ class OperatingPoints:
             self._stop_wheel_learning()
         desc = ", ".join(f"{k} {v}" for k, v in op.to_json().items())
         self.event("operating_point", f"operating point {self.op_id}: {desc}", op.log_time_ns)
-        if self.options.learn_wheel and op.mode in self.options.learn_wheel_modes:
-            # learning starts after the first steady block of the phase (the ramp into it is
-            # not in the model ripple), with that block's mean speed (as monitor.analysis)
-            self._wheel_wanted = self.op_id
-        elif (self.options.learn_wheel and self.options.learn_wheel_fired and op.mode == "fired"
-              and self.chain is not None and self.chain.options.pitch_learning == "gated"
-              and not self.chain.wheel_estimate().applied):
-            # no wheel applied so far (no motored phase, or a fired phase that ended before
-            # enough revolutions): learn while firing
-            self._wheel_wanted = self.op_id
+        self._wheel_new_op(op)
 
     def _mode_for(self, blk: AveragedCycle) -> str:
         if self.op is not None:
@@ -119,12 +110,7 @@ class OperatingPoints:
             self.event("operating_point", f"operating point {self.op_id}: {mode} detected from the mean speed "
                        f"({blk.mean_speed_rpm:.0f} rpm)", self.clock.to_bench(blk.t_start_ns))
         self._last_mode = mode
-        if self._wheel_wanted == self.op_id and self._steady(blk):
-            self._wheel_wanted = None
-            self._start_wheel_reference(self.op_id, self.op, float(blk.mean_speed_rpm))
-        if self._fired_learning is not None and \
-                self.chain.stats.revolutions_learned >= self.options.fired_learn_revolutions:
-            self._stop_wheel_learning()
+        self._wheel_block(blk)
         fit_blk = blk
         if mode == "fired":
             # identification sees the burning cycles only (the diagnosis gets the block as it came)

@@ -76,47 +76,36 @@ class NodeOptions:
         def bad(name: str, why: str) -> None:
             raise NodeError(f"NodeOptions.{name}: {why}")
 
-        def is_int(v) -> bool:
-            return isinstance(v, int) and not isinstance(v, bool)
+        def number(v) -> bool:
+            return isinstance(v, (int, float)) and not isinstance(v, bool)
 
-        if not is_int(self.cycles_per_block) or self.cycles_per_block < 1:
-            bad("cycles_per_block", f"must be an integer >= 1, got {self.cycles_per_block!r}")
+        for name, least in (("cycles_per_block", 1), ("queue_blocks", 1), ("max_merge_blocks", 2),
+                            ("fired_learn_revolutions", 1), ("speed_trace_batch", 1), ("reorder_blocks", 1),
+                            ("diagnose_max_blocks", 2)):  # diagnose_max_blocks: halves A/B
+            v = getattr(self, name)
+            if not (number(v) and isinstance(v, int)) or v < least:
+                bad(name, f"must be an integer >= {least}, got {v!r}")
         if self.signal is not None and not isinstance(self.signal, SignalOptions):
             bad("signal", f"must be SignalOptions or None, got {type(self.signal).__name__}")
-        if not is_int(self.queue_blocks) or self.queue_blocks < 1:
-            bad("queue_blocks", f"must be an integer >= 1, got {self.queue_blocks!r}")
-        if self.overflow not in OVERFLOW_POLICIES:
-            bad("overflow", f"must be one of {OVERFLOW_POLICIES}, got {self.overflow!r}")
-        if not is_int(self.max_merge_blocks) or self.max_merge_blocks < 2:
-            bad("max_merge_blocks", f"must be an integer >= 2, got {self.max_merge_blocks!r}")
-        if self.default_mode not in OperatingPoint.MODES:
-            bad("default_mode", f"must be one of {OperatingPoint.MODES}, got {self.default_mode!r}")
-        if isinstance(self.cranking_max_rpm, bool) or not isinstance(self.cranking_max_rpm, (int, float)) \
-                or not (0 <= self.cranking_max_rpm < math.inf):
+        for name, allowed in (("overflow", OVERFLOW_POLICIES), ("default_mode", OperatingPoint.MODES)):
+            if getattr(self, name) not in allowed:
+                bad(name, f"must be one of {allowed}, got {getattr(self, name)!r}")
+        if not (number(self.cranking_max_rpm) and 0 <= self.cranking_max_rpm < math.inf):
             bad("cranking_max_rpm", f"must be a finite number >= 0, got {self.cranking_max_rpm!r}")
-        if self.max_speed_spread_rel is not None and (isinstance(self.max_speed_spread_rel, bool) or not isinstance(
-                self.max_speed_spread_rel, (int, float)) or not 0 < self.max_speed_spread_rel < math.inf):
+        if self.max_speed_spread_rel is not None and not (number(self.max_speed_spread_rel)
+                                                          and 0 < self.max_speed_spread_rel < math.inf):
             bad("max_speed_spread_rel", f"must be None or a number > 0, got {self.max_speed_spread_rel!r}")
-        if not is_int(self.fired_learn_revolutions) or self.fired_learn_revolutions < 1:
-            bad("fired_learn_revolutions", f"must be an integer >= 1, got {self.fired_learn_revolutions!r}")
-        if not is_int(self.speed_trace_batch) or self.speed_trace_batch < 1:
-            bad("speed_trace_batch", f"must be an integer >= 1, got {self.speed_trace_batch!r}")
         for m in self.learn_wheel_modes:
             if m not in ("motored", "cranking"):
                 bad("learn_wheel_modes", f"wheel learning needs a phase without combustion (motored, cranking), "
                                          f"got {m!r}")
         if not isinstance(self.identify, IdentifyOptions):
             bad("identify", f"must be IdentifyOptions, got {type(self.identify).__name__}")
-        if self.drain_timeout_s is not None and not (isinstance(self.drain_timeout_s, (int, float))
-                                                     and self.drain_timeout_s >= 0):
+        if self.drain_timeout_s is not None and not (number(self.drain_timeout_s) and self.drain_timeout_s >= 0):
             bad("drain_timeout_s", f"must be None or a number >= 0, got {self.drain_timeout_s!r}")
-        if self.diagnose_every_blocks is not None and (not is_int(self.diagnose_every_blocks)
-                                                       or self.diagnose_every_blocks < 0):
+        if self.diagnose_every_blocks is not None and not (number(self.diagnose_every_blocks) and isinstance(
+                self.diagnose_every_blocks, int) and self.diagnose_every_blocks >= 0):
             bad("diagnose_every_blocks", f"must be None or an integer >= 0, got {self.diagnose_every_blocks!r}")
-        if not is_int(self.diagnose_max_blocks) or self.diagnose_max_blocks < 2:
-            bad("diagnose_max_blocks", f"must be an integer >= 2 (halves A/B), got {self.diagnose_max_blocks!r}")
-        if not is_int(self.reorder_blocks) or self.reorder_blocks < 1:
-            bad("reorder_blocks", f"must be an integer >= 1, got {self.reorder_blocks!r}")
 
     @property
     def diagnosis_on(self) -> bool:

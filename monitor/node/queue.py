@@ -13,7 +13,9 @@ Memory is bounded: the chain's own buffers, ``queue_blocks`` items of three 720-
 curves, the identifier's reference point, running summary statistics and the raw speed
 trace batch. A replay that is not paced may use ``overflow="wait"`` instead (the player
 waits for the worker, so every block is fitted on its own and the result does not depend
-on timing); that is the default of ``monitor replay`` without ``--realtime``.
+on timing); that is the default of ``monitor replay`` without ``--realtime``. Either way
+the results reach the sinks in block order (:class:`BlockOrder`; with ``"merge"`` up to
+``reorder_blocks`` of them).
 """
 from __future__ import annotations
 
@@ -25,6 +27,15 @@ from collections.abc import Callable
 from ..results import BlockResult
 from ..worker import WorkItem
 from .options import OVERFLOW_POLICIES, NodeError
+
+
+def _unlocked(cond: threading.Condition, fn: Callable[[], object]) -> None:
+    """Call ``fn`` with ``cond`` released (the caller holds it; it is held again after)."""
+    cond.release()
+    try:
+        fn()
+    finally:
+        cond.acquire()
 
 
 class BlockQueue:
@@ -51,14 +62,6 @@ class BlockQueue:
         with self._cond:
             return len(self._items)
 
-    def _unlocked(self, fn: Callable[[], object]) -> None:
-        """Call ``fn`` with the queue's lock released (the caller holds it; it is held again after)."""
-        self._cond.release()
-        try:
-            fn()
-        finally:
-            self._cond.acquire()
-
     def put(self, item: WorkItem, on_wait: Callable[[], object] | None = None) -> list[WorkItem]:
         """Queue ``item``; returns the items skipped to make room (to be reported)."""
         with self._cond:
@@ -69,7 +72,7 @@ class BlockQueue:
                     self.waits += 1
                     self._cond.wait(0.05)
                     if on_wait is not None:
-                        self._unlocked(on_wait)
+                        _unlocked(self._cond, on_wait)
                 self._append(item)
                 return []
             skipped: list[WorkItem] = []
@@ -131,7 +134,7 @@ class BlockQueue:
                     return False
                 self._cond.wait(0.05 if left is None else min(0.05, left))
                 if poll is not None:
-                    self._unlocked(poll)
+                    _unlocked(self._cond, poll)
             return True
 
 
@@ -159,11 +162,7 @@ class BlockOrder:
             while self.wait and len(self._slots) >= self.capacity:
                 self._cond.wait(0.05)
                 if poll is not None:
-                    self._cond.release()
-                    try:
-                        poll()
-                    finally:
-                        self._cond.acquire()
+                    _unlocked(self._cond, poll)
             self._slots.append([int(index), None])
         self._release(keep=None if self.wait else self.capacity)
 

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from ..signal.chain import AveragedCycle
 from ..signal.types import OperatingPoint
 
 
@@ -20,6 +21,28 @@ class WheelLearning:
         self.wheel_phases = 0
         self._wheel_reference_cr: float | None = None  # CR of the model ripple the wheel was learned against
         self._fired_learning: int | None = None  # op_id of a fired phase the wheel is being learned in
+
+    def _wheel_new_op(self, op: OperatingPoint) -> None:
+        """A new operating point: is the wheel to be learned in it?"""
+        if self.options.learn_wheel and op.mode in self.options.learn_wheel_modes:
+            # learning starts after the first steady block of the phase (the ramp into it is
+            # not in the model ripple), with that block's mean speed (as monitor.analysis)
+            self._wheel_wanted = self.op_id
+        elif (self.options.learn_wheel and self.options.learn_wheel_fired and op.mode == "fired"
+              and self.chain is not None and self.chain.options.pitch_learning == "gated"
+              and not self.chain.wheel_estimate().applied):
+            # no wheel applied so far (no motored phase, or a fired phase that ended before
+            # enough revolutions): learn while firing
+            self._wheel_wanted = self.op_id
+
+    def _wheel_block(self, blk: AveragedCycle) -> None:
+        """A block of the chain: learning starts at the first steady one, a fired phase's ends."""
+        if self._wheel_wanted == self.op_id and self._steady(blk):
+            self._wheel_wanted = None
+            self._start_wheel_reference(self.op_id, self.op, float(blk.mean_speed_rpm))
+        if self._fired_learning is not None and \
+                self.chain.stats.revolutions_learned >= self.options.fired_learn_revolutions:
+            self._stop_wheel_learning()
 
     def _wait_worker_idle(self, timeout_s: float | None) -> bool:
         t_end = None if timeout_s is None else time.monotonic() + timeout_s

@@ -1,15 +1,15 @@
 """Run summary from the flat per-block rows: statistics per cylinder and block counts.
 
-Pure functions on the rows that ``BlockResult.to_rows()`` produces (one row per block and
+Computed block by block from the rows that ``BlockResult.to_rows()`` produces (one row per block and
 cylinder; cylinder 0 when a block has no fit result), so the same summary can be made
 from a live run or from a log read back after a crash.
 """
 from __future__ import annotations
 
+import itertools
 import math
+import threading
 from collections.abc import Iterable, Sequence
-
-import numpy as np
 
 #: Parameters summarised per cylinder (row keys, NOMENCLATURE names).
 SUMMARY_PARAMETERS = ("form_factor", "duration_deg", "cf_heat", "imep_pa", "mfb50_deg_atdc")
@@ -21,77 +21,105 @@ SUMMARY_STATUSES = ("ok", "failed", "skipped", "merged")
 STATS_STATUSES = ("ok",)
 
 
-def _finite(values: Iterable[object]) -> np.ndarray:
-    out = []
-    for v in values:
-        if v is None or isinstance(v, bool):
-            continue
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            continue
-        if math.isfinite(f):
-            out.append(f)
-    return np.asarray(out, dtype=np.float64)
+def _number(v: object) -> float | None:
+    """``v`` as a finite float, else None (missing, bool, text, NaN)."""
+    if v is None or isinstance(v, bool):
+        return None
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
 
 
-def summarize_rows(rows: Sequence[dict]) -> list[dict]:
-    """Summary table: one dict per cylinder (sorted), then one for the engine (cylinder 0).
+class SummaryTable:
+    """The summary table, accumulated block by block in constant memory (Welford mean and
+    variance per cylinder and parameter): the node's running table and the log's at close.
 
     Per cylinder: ``blocks_<status>`` counts the blocks with a row for that cylinder in each
     state, ``n_<param>`` the finite values of ``<param>`` among ``ok`` blocks, and
     ``<param>_mean`` / ``<param>_std`` (sample standard deviation, ddof=1; NaN below two
-    values). The engine row counts distinct blocks by state over all rows (failed blocks
-    usually carry only a cylinder-0 row) and holds NaN statistics, plus the mean of the
-    block-level ``compression_ratio`` and ``residual_rms_rad_s`` over ``ok`` blocks.
+    values). The engine row (cylinder 0, last) counts blocks by state (failed blocks usually
+    carry only a cylinder-0 row) and holds NaN statistics, plus the mean of the block-level
+    ``compression_ratio`` and ``residual_rms_rad_s`` over ``ok`` blocks.
     """
-    by_cyl: dict[int, list[dict]] = {}
-    for r in rows:
-        c = r.get("cylinder", 0)
-        try:
-            c = int(c)
-        except (TypeError, ValueError):
-            c = 0
-        by_cyl.setdefault(c, []).append(r)
 
-    table = []
-    for cyl in sorted(c for c in by_cyl if c != 0):
-        rs = by_cyl[cyl]
-        rec: dict = {"cylinder": cyl}
-        _count_blocks(rec, rs)
-        ok = [r for r in rs if r.get("status") in STATS_STATUSES]
-        for p in SUMMARY_PARAMETERS:
-            v = _finite(r.get(p) for r in ok)
-            rec[f"n_{p}"] = int(v.size)
-            rec[f"{p}_mean"] = float(v.mean()) if v.size else float("nan")
-            rec[f"{p}_std"] = float(v.std(ddof=1)) if v.size > 1 else float("nan")
-        table.append(rec)
+    def __init__(self) -> None:
+        self._cyl: dict[int, dict] = {}
+        self._eng = {s: 0 for s in SUMMARY_STATUSES}
+        self._eng_acc = {"compression_ratio": [0, 0.0], "residual_rms_rad_s": [0, 0.0]}
+        self._lock = threading.Lock()
 
-    # engine row: one entry per distinct block
-    blocks: dict[object, dict] = {}
-    for r in rows:
-        blocks.setdefault(r.get("block_index"), r)
-    eng: dict = {"cylinder": 0}
-    _count_blocks(eng, list(blocks.values()))
-    for p in SUMMARY_PARAMETERS:
-        eng[f"n_{p}"] = 0
-        eng[f"{p}_mean"] = float("nan")
-        eng[f"{p}_std"] = float("nan")
-    ok_blocks = [r for r in blocks.values() if r.get("status") in STATS_STATUSES]
-    for key in ("compression_ratio", "residual_rms_rad_s"):
-        v = _finite(r.get(key) for r in ok_blocks)
-        eng[f"{key}_mean"] = float(v.mean()) if v.size else float("nan")
-    table.append(eng)
-    return table
+    def add(self, block) -> None:
+        """One :class:`~monitor.results.BlockResult`."""
+        self.add_rows(block.to_rows())
+
+    def add_rows(self, rows: Sequence[dict]) -> None:
+        """The rows of one block (``BlockResult.to_rows()``; their status is the first's)."""
+        if not rows:
+            return
+        status = str(rows[0].get("status"))
+        ok = status in STATS_STATUSES
+        with self._lock:
+            self._eng[status] = self._eng.get(status, 0) + 1
+            for key, acc in self._eng_acc.items():
+                v = _number(rows[0].get(key)) if ok else None
+                if v is not None:
+                    acc[0] += 1
+                    acc[1] += v
+            for r in rows:
+                try:
+                    cyl = int(r.get("cylinder", 0))
+                except (TypeError, ValueError):
+                    cyl = 0
+                if cyl == 0:
+                    continue
+                rec = self._cyl.setdefault(cyl, {"counts": {s: 0 for s in SUMMARY_STATUSES},
+                                                 "acc": {p: [0, 0.0, 0.0] for p in SUMMARY_PARAMETERS}})
+                rec["counts"][status] = rec["counts"].get(status, 0) + 1
+                for p in SUMMARY_PARAMETERS if ok else ():
+                    v = _number(r.get(p))
+                    if v is not None:
+                        a = rec["acc"][p]
+                        a[0] += 1
+                        d = v - a[1]
+                        a[1] += d / a[0]
+                        a[2] += d * (v - a[1])
+
+    def table(self) -> list[dict]:
+        """One dict per cylinder (sorted), then one for the engine (cylinder 0)."""
+        with self._lock:
+            out = []
+            for cyl in sorted(self._cyl):
+                rec = self._cyl[cyl]
+                row: dict = {"cylinder": cyl}
+                for s in SUMMARY_STATUSES:
+                    row[f"blocks_{s}"] = rec["counts"].get(s, 0)
+                row["blocks_total"] = sum(rec["counts"].values())
+                for p in SUMMARY_PARAMETERS:
+                    n, mean, m2 = rec["acc"][p]
+                    row[f"n_{p}"] = n
+                    row[f"{p}_mean"] = mean if n else math.nan
+                    row[f"{p}_std"] = math.sqrt(m2 / (n - 1)) if n > 1 else math.nan
+                out.append(row)
+            eng: dict = {"cylinder": 0}
+            for s in SUMMARY_STATUSES:
+                eng[f"blocks_{s}"] = self._eng.get(s, 0)
+            eng["blocks_total"] = sum(self._eng.values())
+            for p in SUMMARY_PARAMETERS:
+                eng[f"n_{p}"], eng[f"{p}_mean"], eng[f"{p}_std"] = 0, math.nan, math.nan
+            for key, (n, total) in self._eng_acc.items():
+                eng[f"{key}_mean"] = total / n if n else math.nan
+            out.append(eng)
+            return out
 
 
-def _count_blocks(rec: dict, rows: Sequence[dict]) -> None:
-    seen: dict[object, str] = {}
-    for r in rows:
-        seen.setdefault(r.get("block_index"), str(r.get("status")))
-    for s in SUMMARY_STATUSES:
-        rec[f"blocks_{s}"] = sum(1 for v in seen.values() if v == s)
-    rec["blocks_total"] = len(seen)
+def summarize_rows(rows: Iterable[dict]) -> list[dict]:
+    """:class:`SummaryTable` of flat rows (consecutive rows of one ``block_index`` are a block)."""
+    table = SummaryTable()
+    for _, block in itertools.groupby(rows, key=lambda r: r.get("block_index")):
+        table.add_rows(list(block))
+    return table.table()
 
 
 def _fmt(x: float, scale: float = 1.0, digits: int = 3) -> str:
