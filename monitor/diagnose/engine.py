@@ -42,15 +42,17 @@ from typing import Callable
 import numpy as np
 
 from ..analysis import block_average, cycle_misfire_events, drift_free_mean
-from ..engine.combustion import bonatesta_form_factor, lindstrom_duration_deg
+from ..engine.combustion import bonatesta_form_factor, burn_angle_deg, lindstrom_duration_deg
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
-from ..engine.geometry import Geometry
+from ..engine.geometry import Geometry, volume_array
+from ..identify.cranking import cycle_mean_speed_rpm, fit_compression_ratio
 from ..identify.lm import fit
+from ..identify.measurement import MeasurementOperator
 from ..identify.speed import smoothed_trace_dof, torque_sigma_nm
 from ..signal.smoothing import periodic_smoothing_spline
 from ..worker import inputs_from_op
-from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, runout_amplitude,
+from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, apply_torsion, runout_amplitude,
                     tooth_rms_deg, wheel_basis)
 from .signatures import (load_ripple_line, order_spectrum, pressure_channel_summary, pressure_imep,
                          pressure_imep_targets, signature_text, window_energy)
@@ -326,8 +328,6 @@ class Diagnoser:
         """Net IMEP of a 720-point model pressure cycle (the cylinder's own angles)."""
         dv = self._dv.get(cr)
         if dv is None:
-            from ..engine.geometry import volume_array
-
             geom = Geometry.from_config(self.d.cfg, cr)
             v = volume_array(np.radians(np.arange(720.0)), geom)
             dv = self._dv[cr] = ((np.roll(v, -1) - v) / geom.displacement_m3)
@@ -352,8 +352,6 @@ class Diagnoser:
     def _motored_ripple(self, P: Params) -> tuple[np.ndarray, float]:
         """Revolution-averaged relative motored ripple of hypothesis P (720 points) and the
         motored phase's balancing torque under P."""
-        from .model import apply_torsion
-
         cr = P.compression_ratio or self.d.cfg.engine.compression_ratio
         key = (round(cr, 12), round(P.cf_heat, 12), tuple(sorted((k, round(v, 12)) for k, v in P.friction.items())),
                None if P.torsion is None else tuple(round(v, 12) for v in P.torsion) + (P.torsion_at,))
@@ -509,7 +507,6 @@ class Diagnoser:
         params_before["wheel_runout_rel"] = runout_amplitude(coef_all, self.orders)
         spectrum = order_spectrum(res_base)
         evidence = signature_text(spectrum, window_energy(res_base, d.cfg))
-        n = 720
         findings: list[Finding] = []
         for spec in self.specs(fit_all.x):
             ts = time.perf_counter()
@@ -634,8 +631,6 @@ class Diagnoser:
         """Grid over natural frequency and damping with the base combustion (the response has
         sharp resonances, so a local solver needs a start in the right basin); ``at``: where
         the flexible link is (``model.apply_torsion``)."""
-        from .model import apply_torsion
-
         cr = self.model.crank(Params(base_x[0], base_x[1]))
         rigid = np.asarray(cr.omega_rad_s, float)
         best = (np.inf, None)
@@ -677,8 +672,6 @@ class Diagnoser:
         """``mfb10/50/90_deg_atdc`` of a finding's Wiebe parameters (shared, and per cylinder
         where they are per cylinder): convention-free, unlike m and duration. The start of
         combustion is the model's: ignition + ``model.ignition_delay_deg``."""
-        from ..engine.combustion import burn_angle_deg
-
         cfg, op = self.d.cfg, self.d.op
         soc = op.soc_deg_atdc if op.soc_deg_atdc is not None else -op.ignition_deg_btdc + cfg.model.ignition_delay_deg
         out = {}
@@ -696,9 +689,6 @@ class Diagnoser:
 
     def _compression_from_cranking(self, base, fit_all, base_chi2_ho, rms_before, params_before, evidence) -> Finding:
         """CR from the cranking phase; the fired fit with it is scored held-out as any extension."""
-        from ..identify.cranking import fit_compression_ratio
-        from ..identify.measurement import MeasurementOperator
-
         d = self.d
         cf = fit_compression_ratio(d.cfg, d.cranking_omega, d.cranking_op,
                                    measurement=MeasurementOperator(d.cfg, d.cranking_lambda))
@@ -1006,8 +996,6 @@ def diagnosis_input(cfg: EngineConfig, fired_segment, cranking_segment=None, mot
                     wheel_reference_cr: float | None = None) -> DiagnosisInput:
     """The :class:`DiagnosisInput` of analysis segments: halves A/B of the fired blocks,
     cycle-resolved traces, the motored and cranking phases where given."""
-    from ..identify.cranking import cycle_mean_speed_rpm
-
     blocks = fired_segment.blocks
     if len(blocks) < 2:
         raise ValueError("diagnosis needs at least two averaged blocks of the fired phase (held-out check)")

@@ -4,13 +4,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-
-from ..analysis import segment_events
+from ..analysis import (FIRED_UNLEARNED_ORDERS, NothingIdentifiable, complete_wheel_from_pressure, data_quality,
+                        learn_wheel_errors, merge_same_operating_points, segment_events)
+from ..worker import inputs_from_op
 
 
 def _pick_fired(segs, quality: dict | None = None):
-    from ..analysis import NothingIdentifiable
-
     fired = [s for s in segs if s.mode == "fired" and len(s.blocks) >= 2]
     if not fired:
         extra = "; ".join((quality or {}).get("findings", []))
@@ -32,15 +31,11 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     cfg = rec.engine
     opts = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
     segs, chain0 = segment_events(cfg, rec.events, opts)
-    from ..analysis import data_quality
-
     quality = data_quality(rec, chain0)
     wheel = {"mode": wheel_mode}
     cr = None
     est = segs_raw = None
     if wheel_mode == "chain":
-        from ..analysis import learn_wheel_errors
-        from ..worker import inputs_from_op
         from ..identify.cranking import fit_compression_ratio
         from ..identify.measurement import MeasurementOperator
 
@@ -54,8 +49,6 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
         if est is not None:
             segs3, _ = segment_events(cfg, rec.events, opts, wheel=est)
             if info.get("phase") == "fired":
-                from ..analysis import complete_wheel_from_pressure
-
                 est, segs3 = complete_wheel_from_pressure(cfg.replace(engine={"compression_ratio": cr}), rec.events,
                                                           est, info, segs3, opts)
         wheel.update(info)
@@ -64,8 +57,6 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
                 segs_raw, segs = segs, segs3
             else:  # the corrected pass split the recording differently: use neither
                 wheel.update(learned=False, reason="the wheel-corrected pass found other segments")
-    from ..analysis import merge_same_operating_points
-
     segs = merge_same_operating_points(segs)
     if segs_raw is not None:
         segs_raw = merge_same_operating_points(segs_raw)
@@ -105,8 +96,6 @@ def _free_orders(wheel: dict) -> tuple:
     not to score causes on; with them fixed a clean bench recording named heat transfer)."""
     if wheel.get("phase") != "fired":
         return ()
-    from ..analysis import FIRED_UNLEARNED_ORDERS
-
     return tuple(sorted(set(wheel.get("orders_not_learned", ())) | set(FIRED_UNLEARNED_ORDERS)))
 
 

@@ -135,8 +135,6 @@ class CalibrationError(ValueError):
 
 
 def check_trace(angle_atdc_deg, pressure_v) -> tuple[np.ndarray, np.ndarray]:
-    """``(angle, signal)`` as float arrays: matching 1-D, at least 100 points, finite, angles
-    increasing; else :class:`CalibrationError`."""
     a = np.asarray(angle_atdc_deg, dtype=np.float64)
     v = np.asarray(pressure_v, dtype=np.float64)
     if a.ndim != 1 or a.shape != v.shape or a.size < 100:
