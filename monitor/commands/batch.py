@@ -14,6 +14,8 @@ import argparse
 import json
 import sys
 
+from . import number
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recordings", nargs="+", metavar="PATH_OR_GLOB",
@@ -21,8 +23,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", default=None, metavar="local|sequential|tcp://HOST:PORT",
                    help="'local' (a cluster on 127.0.0.1, default unless DASK_SCHEDULER_ADDRESS is set), "
                         "'sequential' (this process, no Dask) or the address of a running Dask scheduler")
-    from monitor.commands import number
-
     p.add_argument("--workers", type=number(1, 4096, integer=True), default=None, metavar="N",
                    help="local: number of worker processes (default: CPU count); remote: wait for N workers")
     p.add_argument("--out", default="batch-results", metavar="DIR", help="output folder (default: batch-results)")

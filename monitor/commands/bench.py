@@ -17,6 +17,8 @@ import os
 import sys
 import time
 
+from . import check_output_file, number
+
 
 #: the wheel of a default bench recording: a normal production wheel
 DEFAULT_WHEEL = {"tooth_error_deg": 0.03, "runout": 7.0e-4}
@@ -42,8 +44,6 @@ MAX_FIRED_POINTS = 100
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from monitor.commands import number
-
     rpm = number(*SPEED_RANGE, unit="rpm", reason="the speed range of the bench's cycle model")
     rpm_or_off = number(*SPEED_RANGE, unit="rpm", also=(0.0,), reason="the speed range of the bench's cycle model; "
                         "0 = no such phase")
@@ -121,8 +121,6 @@ def check_args(args: argparse.Namespace) -> None:
                          f"+ --motored-seconds + cranking and ramps); at most {MAX_SESSION_S:g} s keeps one bench "
                          "run's memory bounded")
     if args.out:
-        from monitor.commands import check_output_file
-
         check_output_file(args.out, "--out", overwrite=bool(getattr(args, "overwrite", False)))
 
 

@@ -5,13 +5,13 @@ import argparse
 import json
 import sys
 
+from . import number, prepare_plots_dir
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording")
     p.add_argument("--json", action="store_true", help="one JSON object: findings and verdict")
     p.add_argument("--plots", metavar="DIR", help="residual before/after (angle domain and order spectrum)")
-    from monitor.commands import number
-
     p.add_argument("--cycles-per-block", type=number(2, 1000, integer=True), default=10, metavar="N",
                    help="cycles averaged per block (10; the diagnosis needs two blocks)")
     p.add_argument("--wheel-mode", choices=("chain", "joint"), default="chain",
@@ -22,8 +22,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from monitor.analysis import NothingIdentifiable
     from monitor.diagnose.run import diagnose_recording, public_json
-
-    from monitor.commands import prepare_plots_dir
 
     prepare_plots_dir(args.plots)  # before the work: a diagnosis must not end on a bad plot path
     try:

@@ -15,6 +15,8 @@ import json
 import os
 import sys
 
+from . import check_output_file, number
+
 
 #: the command-line flag of each DaqOptions field (messages name flags, not field names)
 FLAGS = {"wheel_column": "--wheel-column", "pressure_column": "--pressure-column", "time_column": "--time-column",
@@ -26,8 +28,6 @@ FLAGS = {"wheel_column": "--wheel-column", "pressure_column": "--pressure-column
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from monitor.commands import number
-
     p.add_argument("files", nargs="+", metavar="FILE", help="DAQ text tables (.gz read transparently)")
     p.add_argument("--out", required=True, metavar="FILE.mcap", help="recording to write")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file (refused otherwise)")
@@ -86,7 +86,6 @@ def _options(args: argparse.Namespace, gain: float):
 def run(args: argparse.Namespace) -> int:
     from importlib import resources
 
-    from monitor.commands import check_output_file
     from monitor.engine.config import load_engine
     from monitor.daq_import import DEFAULT_GAIN_BAR_PER_V, import_daq
 

@@ -23,8 +23,9 @@ import errno
 import sys
 import time
 
-from monitor.commands.replay import (add_node_arguments, add_output_arguments, build_sink, node_options, report,
-                                     write_summary_json)
+from . import check_output_file, interrupt_exit_code, interrupt_name, number
+from .replay import (add_node_arguments, add_output_arguments, build_sink, node_options, report,
+                     write_summary_json)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,8 +35,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--engine", metavar="FILE.toml", default=None, help="engine description (default: the reference engine)")
     p.add_argument("--record", metavar="FILE.mcap", default=None, help="record the received frames")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --record file (refused otherwise)")
-    from monitor.commands import number
-
     secs = number(0.0, 1e7, low_open=True, unit="s")
     p.add_argument("--duration", type=secs, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--idle-timeout", type=secs, default=None, metavar="S", help="stop after S seconds without frames")
@@ -114,8 +113,6 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_engine(args.engine)
     if args.record:
-        from monitor.commands import check_output_file
-
         check_output_file(args.record, "--record", overwrite=bool(args.overwrite), overwrite_flag="--overwrite")
     op = operating_point_from_args(args)
     opts = node_options(args, "merge", cranking_max_rpm=float(args.cranking_max_rpm))
@@ -155,8 +152,6 @@ def run(args: argparse.Namespace) -> int:
         rec.close()  # first: the recording is complete even if closing the node is interrupted
         print(f"monitor live: recorded {rec.frames} frames to {args.record}"
               + (f" (stopped early: {rec.error})" if rec.error else ""), file=sys.stderr)
-    from monitor.commands import interrupt_exit_code, interrupt_name
-
     summary = node.close(drain=not interrupted, summary_extra={
         "interface": args.interface, "channel": str(args.channel), "interrupted": bool(interrupted),
         "interrupted_by": interrupt_name(interrupted) if interrupted else None,

@@ -28,6 +28,8 @@ import math
 import os
 import sys
 
+from . import check_output_file, interrupt_exit_code, interrupt_name, number
+
 
 # ------------------------------------------------------------------------------- shared parts
 
@@ -74,8 +76,6 @@ def build_sink(args: argparse.Namespace):
         raise ValueError("--headless needs --log DIR (where the headless log goes)")
     if args.headless and (args.viewer or args.save or args.connect):
         raise ValueError("--headless excludes --viewer, --save and --connect")
-    from monitor.commands import check_output_file
-
     if args.save:
         check_output_file(args.save, "--save")  # before the work: a bad path fails now, not at the end
     if getattr(args, "summary_json", None):
@@ -219,8 +219,6 @@ class ProgressBar:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", help="MCAP recording (profile crank-monitor/1)")
     p.add_argument("--realtime", action="store_true", help="pace the replay at bench time")
-    from monitor.commands import number
-
     p.add_argument("--speed", type=number(0.0, 1e6, low_open=True), default=1.0, metavar="X",
                    help="with --realtime: X times real time")
     p.add_argument("--overflow", choices=("wait", "merge"), default=None,
@@ -266,8 +264,6 @@ def run(args: argparse.Namespace) -> int:
         node.close(drain=False)
         raise
     bar.close()
-    from monitor.commands import interrupt_exit_code, interrupt_name
-
     extra = {"recording": str(args.recording), "interrupted": interrupted is not None}
     if interrupted is not None:
         extra["interrupted_by"] = interrupt_name(interrupted)

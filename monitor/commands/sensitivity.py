@@ -7,11 +7,11 @@ import sys
 
 import numpy as np
 
+from . import number, prepare_plots_dir
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--engine")
-    from monitor.commands import number
-
     p.add_argument("--speed-rpm", type=number(500, 10000, unit="rpm", reason="the fired reference point"), default=3000.0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--plots", metavar="DIR")
@@ -20,8 +20,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from monitor.engine.config import load_engine
     from monitor.sensitivity import plot_sensitivity, run_sensitivity
-
-    from monitor.commands import prepare_plots_dir
 
     prepare_plots_dir(args.plots)  # before the work: the study must not end on a bad plot path
     res = run_sensitivity(load_engine(args.engine), speed_rpm=args.speed_rpm)

@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 
+from . import check_output_file, number
+
 
 #: finest integration step [deg]: bounds the work of one simulation (720 / step steps per cycle)
 MIN_STEP_DEG = 0.01
@@ -29,8 +31,6 @@ def step_deg(text: str) -> float:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from monitor.commands import number
-
     p.add_argument("--engine", help="engine TOML (default: the shipped DMB M202PB13)")
     p.add_argument("--speed-rpm", type=number(50.0, 10000.0, unit="rpm", reason="the cycle model's speed range"),
                    required=True)
@@ -60,8 +60,6 @@ def run(args: argparse.Namespace) -> int:
     from monitor.simulation import simulate_engine
 
     if args.plot:
-        from monitor.commands import check_output_file
-
         check_output_file(args.plot, "--plot")  # before the work, not after it
     cfg = load_engine(args.engine)
     inp = CycleInputs(speed_rpm=args.speed_rpm, intake_pressure_pa=args.intake_pressure_pa,
