@@ -9,10 +9,10 @@ own (raised nice value), which runs :func:`monitor.diagnose.engine.diagnose_segm
 it and delivers a :class:`~monitor.results.DiagnosisResult` to the sinks
 (``log_diagnosis``). The worker never waits for it; a diagnosis due while the previous one
 runs is skipped (``diagnosis.skipped_busy`` in the summary), except with
-``overflow="wait"``: there the acquisition waits for it, so a replay makes the same
-diagnoses whatever the machine's load. An exception gives a ``failed`` record and a
-``diagnosis_failure`` event. :meth:`Node.close` waits for a running diagnosis like for the
-worker (``drain_timeout_s``).
+``overflow="wait"``: there the acquisition waits for it (and it runs at normal priority),
+so a replay makes the same diagnoses whatever the machine's load. An exception gives a
+``failed`` record and a ``diagnosis_failure`` event. :meth:`Node.close` waits for a
+running diagnosis like for the worker (``drain_timeout_s``).
 """
 from __future__ import annotations
 
@@ -36,7 +36,9 @@ class DiagnosisScheduler:
     def _init_diagnosis(self) -> None:
         from ..diagnose.online import DiagnosisRunner
 
-        self.diagnosis = DiagnosisRunner(self._deliver_diagnosis)
+        # with overflow="wait" the acquisition waits for it: a lowered priority would only slow the replay
+        wait = {"nice": 0} if self.options.overflow == "wait" else {}
+        self.diagnosis = DiagnosisRunner(self._deliver_diagnosis, **wait)
         self._diag_lock = threading.Lock()
         self._diag_closed = False
         self._diag_fired: collections.deque = collections.deque(maxlen=self.options.diagnose_max_blocks)
