@@ -27,8 +27,14 @@ from .signal.chain import AveragedCycle, SignalChain, SignalOptions
 from .signal.oplabel import ModeInference, infer_mode
 from .signal.types import DataLoss, EdgeBatch, OperatingPoint, PressureCycle
 from .worker import fired_reference_ripple, inputs_from_op
+from .errors import MonitorError
 
 SOURCES = ("speed", "pressure", "both")
+
+
+class AnalysisError(MonitorError):
+    """A recording or request the offline analysis cannot work with (too few blocks or
+    cycles, an unknown source); unlike :class:`NothingIdentifiable` it is bad input (exit 2)."""
 
 
 STEADY_SPEED_SPREAD = 0.02  # a block is steady when its mean speed trends by less than 2 %
@@ -131,7 +137,7 @@ def block_average(blocks, select: slice = slice(None),
 
     sel = list(blocks)[select]
     if not sel:
-        raise ValueError("block_average needs at least one block")
+        raise AnalysisError("block_average needs at least one block")
     w = np.array([b.cycles_used for b in sel], dtype=float)
     lam = _weighted_median(np.array([float(b.smoothing_lambda) for b in sel]), w) \
         if smoothing_lambda is None else float(smoothing_lambda)
@@ -208,7 +214,7 @@ def drift_free_mean(cycles: np.ndarray, t_start_s: np.ndarray, keep: np.ndarray,
     keep = np.asarray(keep, bool)
     n, npts = c.shape
     if n < 2:
-        raise ValueError("drift_free_mean needs at least two consecutive cycles")
+        raise AnalysisError("drift_free_mean needs at least two consecutive cycles")
     dt = np.diff(t)
     period = float(np.median(dt))
     consecutive = np.abs(dt - period) < 0.25 * period
@@ -217,7 +223,7 @@ def drift_free_mean(cycles: np.ndarray, t_start_s: np.ndarray, keep: np.ndarray,
     drift[:-1] = np.where(consecutive, level[1:] - level[:-1], np.nan)
     used = keep & np.isfinite(drift)
     if not used.any():
-        raise ValueError("no kept cycle has a consecutive successor: the drift cannot be measured")
+        raise AnalysisError("no kept cycle has a consecutive successor: the drift cannot be measured")
     ramp = (np.arange(npts) + 0.5) / npts - 0.5
     clean = c[used] - drift[used, None] * ramp[None, :]
     return {"mean": clean.mean(axis=0), "used": used, "drift_rad_s": np.where(used, drift, np.nan), "cycles": clean}
@@ -607,7 +613,7 @@ def learn_wheel_errors(cfg: EngineConfig, events, segs: list[Segment], compressi
     return filt, info
 
 
-class NothingIdentifiable(ValueError):
+class NothingIdentifiable(MonitorError):
     """The recording is valid but holds nothing that can be identified (the message says why)."""
 
 
@@ -777,7 +783,7 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
     from .identify.speed import SpeedFitOptions, fit_speed
 
     if source not in SOURCES:
-        raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+        raise AnalysisError(f"source must be one of {SOURCES}, got {source!r}")
     t0 = time.perf_counter()
     rec = read_recording(path)
     cfg = rec.engine

@@ -52,6 +52,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from .errors import MonitorError
 
 __all__ = [
     "BatchError", "BatchInputError", "BatchOptions", "BatchReport", "BatchWorkerPlugin", "COLUMNS",
@@ -66,11 +67,11 @@ TABLE_NAME = "results.parquet"
 _GLOB_CHARS = set("*?[")
 
 
-class BatchError(RuntimeError):
+class BatchError(MonitorError):
     """The batch itself could not run (cluster unreachable, output not writable)."""
 
 
-class BatchInputError(ValueError):
+class BatchInputError(MonitorError):
     """Bad batch input: a path or pattern that names no recording, a bad scheduler address, ..."""
 
 

@@ -49,6 +49,7 @@ import numpy as np
 from monitor.engine.config import EngineConfig
 from monitor.signal import daq as D
 from monitor.signal.types import EdgeBatch, OperatingPoint, PressureCycle
+from monitor.errors import MonitorError
 
 __all__ = ["DaqImportError", "DaqOptions", "FileImport", "CycleData", "read_daq_table", "analyse_samples",
            "analyse_file", "import_daq", "write_recording", "DEFAULT_GAIN_BAR_PER_V"]
@@ -70,7 +71,7 @@ PLAUSIBLE_SPEED_RPM = (20.0, 25_000.0)
 PLAUSIBLE_GAIN_BAR_PER_V = (1e-3, 1e4)
 
 
-class DaqImportError(ValueError):
+class DaqImportError(MonitorError):
     """A DAQ file or option that cannot be imported (what and why, with the file name).
     ``option``: the :class:`DaqOptions` field at fault (None for a file problem); ``why``:
     the reason alone (a command line names its own flag with it)."""

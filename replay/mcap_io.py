@@ -60,6 +60,7 @@ from monitor.acquisition.frames import (
 from monitor.engine.config import EngineConfig, EngineConfigError, default_engine, engine_from_dict
 from monitor.signal.types import DataLoss, EdgeBatch, OperatingPoint, PressureCycle
 from replay import schemas as S
+from monitor.errors import MonitorError
 
 __all__ = [
     "PROFILE", "RecordingError", "RecordingFormatError", "RecordingWriter", "TruthMessage", "Progress",
@@ -79,7 +80,7 @@ _PRESSURE_TOPIC = re.compile(r"^/cylinder/(\d+)/pressure$")
 _U64 = (1 << 64) - 1
 
 
-class RecordingError(ValueError):
+class RecordingError(MonitorError):
     """Bad use of the writer or bad data handed to it (what and why in the message)."""
 
 
@@ -627,7 +628,7 @@ class _Scanner:
             (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
             dstart = 40 + clen
             if dlen > len(body) - dstart:
-                raise ValueError(f"chunk data length {dlen} exceeds the record ({len(body) - dstart} bytes)")
+                raise RecordingError(f"chunk data length {dlen} exceeds the record ({len(body) - dstart} bytes)")
             cdata = body[dstart:dstart + dlen]
         except (struct.error, ValueError) as exc:
             self.report(Problem("error", "corrupt_chunk", f"chunk header does not parse ({exc}); chunk skipped",
@@ -672,29 +673,29 @@ class _Scanner:
     @staticmethod
     def _decompress(compression: str, cdata: bytes, usize: int) -> bytes:
         if usize > _MAX_CHUNK_UNCOMPRESSED:
-            raise ValueError(f"uncompressed size {usize} is implausible (> 1 GiB)")
+            raise RecordingError(f"uncompressed size {usize} is implausible (> 1 GiB)")
         if compression == "":
             if len(cdata) != usize:
-                raise ValueError(f"uncompressed chunk holds {len(cdata)} bytes, header says {usize}")
+                raise RecordingError(f"uncompressed chunk holds {len(cdata)} bytes, header says {usize}")
             return cdata
         if compression == "zstd":
             import zstandard
 
             declared = zstandard.get_frame_parameters(cdata).content_size
             if declared not in (usize, zstandard.CONTENTSIZE_UNKNOWN):
-                raise ValueError(f"zstd frame declares {declared} bytes, chunk header says {usize}")
+                raise RecordingError(f"zstd frame declares {declared} bytes, chunk header says {usize}")
             out = zstandard.ZstdDecompressor().decompress(cdata, max_output_size=usize)
         elif compression == "lz4":
             import lz4.frame
 
             declared = lz4.frame.get_frame_info(cdata).get("content_size", 0)
             if declared not in (0, usize):
-                raise ValueError(f"lz4 frame declares {declared} bytes, chunk header says {usize}")
+                raise RecordingError(f"lz4 frame declares {declared} bytes, chunk header says {usize}")
             out = lz4.frame.decompress(cdata)
         else:
-            raise ValueError(f"unsupported compression {compression!r}")
+            raise RecordingError(f"unsupported compression {compression!r}")
         if len(out) != usize:
-            raise ValueError(f"decompressed to {len(out)} bytes, chunk header says {usize}")
+            raise RecordingError(f"decompressed to {len(out)} bytes, chunk header says {usize}")
         return out
 
 
@@ -702,7 +703,7 @@ class _Scanner:
 # reader: payload decoding
 
 
-class _SchemaViolation(ValueError):
+class _SchemaViolation(RecordingError):
     pass
 
 

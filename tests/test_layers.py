@@ -9,7 +9,8 @@ Direction (bottom to top): the physics (``monitor.engine``, ``monitor.dynamics``
 nothing else of the project (dynamics: engine only); ``monitor.signal`` imports only engine;
 ``replay`` (MCAP reading, writing, playback) only engine, signal and acquisition; the virtual
 bench never imports the estimators or the node, nor they the bench; the CLI's commands are
-imported by the CLI only.
+imported by the CLI only. ``monitor.errors`` (the root of the user-caused errors) is a leaf:
+it imports nothing of the project, and every unit may import it.
 """
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("monitor", "replay")
+#: the leaf every unit may import (it imports nothing of the project)
+LEAF = "monitor.errors"
 
 
 def _unit(module: str) -> str | None:
@@ -126,9 +129,16 @@ def _allowed(graph, unit_prefix: str, allowed: set[str]) -> list[str]:
     for src, dsts in graph.items():
         if src == unit_prefix or src.startswith(unit_prefix + "."):
             for dst, where in dsts.items():
-                if dst not in allowed and not dst.startswith(unit_prefix + "."):
+                if dst not in allowed | {LEAF} and not dst.startswith(unit_prefix + "."):
                     bad.append(f"{src} -> {dst}: {', '.join(where[:3])}")
     return bad
+
+
+def test_the_error_root_is_a_leaf():
+    graph = import_graph()
+    assert dict(graph.get(LEAF, {})) == {}
+    # and it is used: the physics' errors derive from it
+    assert LEAF in graph["monitor.engine"] and LEAF in graph["monitor.dynamics"]
 
 
 def test_physics_imports_nothing_above_it():

@@ -8,11 +8,12 @@ consumer may log and otherwise ignore (it never carries data).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from ..errors import MonitorError
 
 SEVERITIES = ("info", "warning", "error")
 
 
-class AcquisitionError(ValueError):
+class AcquisitionError(MonitorError):
     """Bad input to an acquisition function (bad frame layout, value out of range ...)."""
 
 

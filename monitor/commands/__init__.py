@@ -9,6 +9,12 @@ import math
 import os
 import signal
 
+from ..errors import MonitorError
+
+
+class FlagError(MonitorError):
+    """A bad flag value or combination found after parsing (the message names the flags)."""
+
 
 def number(low: float | None = None, high: float | None = None, *, integer: bool = False, low_open: bool = False,
            high_open: bool = False, unit: str = "", also: tuple[float, ...] = (), reason: str = ""):
@@ -59,15 +65,15 @@ def check_output_file(path: str | os.PathLike, flag: str, *, overwrite: bool | N
     ValueError naming ``flag`` (and ``overwrite_flag``)."""
     p = os.fspath(path)
     if not p:
-        raise ValueError(f"{flag}: empty path")
+        raise FlagError(f"{flag}: empty path")
     if os.path.isdir(p):
-        raise ValueError(f"{flag} {p}: is a directory")
+        raise FlagError(f"{flag} {p}: is a directory")
     exists = os.path.lexists(p)
     if exists and overwrite is False:
-        raise ValueError(f"{flag} {p}: the file exists; give {overwrite_flag} to replace it")
+        raise FlagError(f"{flag} {p}: the file exists; give {overwrite_flag} to replace it")
     parent = os.path.dirname(p) or "."
     if not os.path.isdir(parent):
-        raise ValueError(f"{flag} {p}: no such directory {parent!r}")
+        raise FlagError(f"{flag} {p}: no such directory {parent!r}")
     try:
         if exists:
             fd = os.open(p, os.O_WRONLY)  # no truncation: the file is replaced only at the end
@@ -77,7 +83,7 @@ def check_output_file(path: str | os.PathLike, flag: str, *, overwrite: bool | N
             os.close(fd)
             os.unlink(p)
     except OSError as exc:
-        raise ValueError(f"{flag} {p}: cannot write there ({exc.strerror or exc})") from None
+        raise FlagError(f"{flag} {p}: cannot write there ({exc.strerror or exc})") from None
 
 
 def interrupt_exit_code(exc: BaseException | None) -> int:
@@ -96,11 +102,11 @@ def prepare_plots_dir(value: str | None, flag: str = "--plots") -> None:
         return
     d = os.path.abspath(value)
     if os.path.exists(d) and not os.path.isdir(d):
-        raise ValueError(f"{flag} {value}: exists and is not a directory")
+        raise FlagError(f"{flag} {value}: exists and is not a directory")
     parent = d if os.path.isdir(d) else os.path.dirname(d)
     if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
-        raise ValueError(f"{flag} {value}: cannot be created or written ({parent} is not a writable directory)")
+        raise FlagError(f"{flag} {value}: cannot be created or written ({parent} is not a writable directory)")
     try:  # created now: a directory the system refuses (e.g. under /proc) fails here
         os.makedirs(d, exist_ok=True)
     except OSError as exc:
-        raise ValueError(f"{flag} {value}: cannot be created ({exc.strerror or exc})") from None
+        raise FlagError(f"{flag} {value}: cannot be created ({exc.strerror or exc})") from None

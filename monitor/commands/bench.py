@@ -17,7 +17,7 @@ import os
 import sys
 import time
 
-from . import check_output_file, number
+from . import FlagError, check_output_file, number
 
 
 #: the wheel of a default bench recording: a normal production wheel
@@ -107,17 +107,17 @@ def session_seconds(args: argparse.Namespace) -> float:
 def check_args(args: argparse.Namespace) -> None:
     """The checks that need several flags; ValueError naming them."""
     if not args.out and not args.can_interface:
-        raise ValueError("give --out FILE.mcap (recording) or --can-interface/--can-channel (live publication)")
+        raise FlagError("give --out FILE.mcap (recording) or --can-interface/--can-channel (live publication)")
     if args.can_interface and not args.can_channel:
-        raise ValueError("--can-interface needs --can-channel")
+        raise FlagError("--can-interface needs --can-channel")
     speeds, loads = list(args.speed_rpm), list(args.load)
     if len(speeds) > MAX_FIRED_POINTS:
-        raise ValueError(f"--speed-rpm takes at most {MAX_FIRED_POINTS} values, got {len(speeds)}")
+        raise FlagError(f"--speed-rpm takes at most {MAX_FIRED_POINTS} values, got {len(speeds)}")
     if len(loads) not in (1, len(speeds)):
-        raise ValueError(f"--load takes one value or one per --speed-rpm ({len(speeds)}), got {len(loads)}")
+        raise FlagError(f"--load takes one value or one per --speed-rpm ({len(speeds)}), got {len(loads)}")
     t = session_seconds(args)
     if not t <= MAX_SESSION_S:
-        raise ValueError(f"the session is {t:.0f} s of engine time (--seconds x {len(speeds)} --speed-rpm value(s) "
+        raise FlagError(f"the session is {t:.0f} s of engine time (--seconds x {len(speeds)} --speed-rpm value(s) "
                          f"+ --motored-seconds + cranking and ramps); at most {MAX_SESSION_S:g} s keeps one bench "
                          "run's memory bounded")
     if args.out:

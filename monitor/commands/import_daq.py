@@ -15,7 +15,7 @@ import json
 import os
 import sys
 
-from . import check_output_file, number
+from . import FlagError, check_output_file, number
 
 
 #: the command-line flag of each DaqOptions field (messages name flags, not field names)
@@ -66,7 +66,7 @@ def _options(args: argparse.Namespace, gain: float):
     from monitor.daq_import import DaqImportError, DaqOptions
 
     if args.fixed_level and args.threshold_v is None:
-        raise ValueError("--fixed-level needs --threshold-v (the level the edges are timed at)")
+        raise FlagError("--fixed-level needs --threshold-v (the level the edges are timed at)")
     try:
         return DaqOptions(wheel_column=args.wheel_column, pressure_column=args.pressure_column,
                           time_column=args.time_column or None, sample_rate_hz=args.sample_rate_hz,
@@ -76,10 +76,10 @@ def _options(args: argparse.Namespace, gain: float):
                           phase_parity=args.phase_parity, step_deg=args.step_deg)
     except DaqImportError as exc:
         if exc.option == "phase_parity" and args.pressure_column is None:
-            raise ValueError("without --pressure-column the 720 deg phase must be given: --phase-parity 0 or 1") \
+            raise FlagError("without --pressure-column the 720 deg phase must be given: --phase-parity 0 or 1") \
                 from None
         if exc.option in FLAGS:
-            raise ValueError(f"{FLAGS[exc.option]}: {exc.why}") from None
+            raise FlagError(f"{FLAGS[exc.option]}: {exc.why}") from None
         raise
 
 
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     opts = _options(args, gain)
     for f in args.files:  # the inputs first: a typo in a file name is reported as such
         if not os.path.isfile(f):
-            raise ValueError(f"{f}: no such file" if not os.path.exists(f) else f"{f}: not a file")
+            raise FlagError(f"{f}: no such file" if not os.path.exists(f) else f"{f}: not a file")
     check_output_file(args.out, "--out", overwrite=bool(args.overwrite))
     if args.report:
         check_output_file(args.report, "--report")

@@ -28,7 +28,7 @@ import math
 import os
 import sys
 
-from . import check_output_file, interrupt_exit_code, interrupt_name, number
+from . import FlagError, check_output_file, interrupt_exit_code, interrupt_name, number
 
 
 # ------------------------------------------------------------------------------- shared parts
@@ -73,9 +73,9 @@ def build_sink(args: argparse.Namespace):
     from monitor.sinks.base import MultiSink
 
     if args.headless and not args.log:
-        raise ValueError("--headless needs --log DIR (where the headless log goes)")
+        raise FlagError("--headless needs --log DIR (where the headless log goes)")
     if args.headless and (args.viewer or args.save or args.connect):
-        raise ValueError("--headless excludes --viewer, --save and --connect")
+        raise FlagError("--headless excludes --viewer, --save and --connect")
     if args.save:
         check_output_file(args.save, "--save")  # before the work: a bad path fails now, not at the end
     if getattr(args, "summary_json", None):
@@ -106,13 +106,13 @@ def node_options(args: argparse.Namespace, overflow: str, **kw):
     from monitor.worker import IdentifyOptions
 
     if args.cycles_per_block < 1:
-        raise ValueError(f"--cycles-per-block must be >= 1, got {args.cycles_per_block}")
+        raise FlagError(f"--cycles-per-block must be >= 1, got {args.cycles_per_block}")
     if args.queue_blocks < 1:
-        raise ValueError(f"--queue-blocks must be >= 1, got {args.queue_blocks}")
+        raise FlagError(f"--queue-blocks must be >= 1, got {args.queue_blocks}")
     if args.diagnose_every < 0:
-        raise ValueError(f"--diagnose-every must be >= 0 (0 = off), got {args.diagnose_every}")
+        raise FlagError(f"--diagnose-every must be >= 0 (0 = off), got {args.diagnose_every}")
     if args.diagnose_max_blocks < 2:
-        raise ValueError(f"--diagnose-max-blocks must be >= 2, got {args.diagnose_max_blocks}")
+        raise FlagError(f"--diagnose-max-blocks must be >= 2, got {args.diagnose_max_blocks}")
     return NodeOptions(cycles_per_block=args.cycles_per_block, queue_blocks=args.queue_blocks, overflow=overflow,
                        speed_trace=bool(args.speed_trace), diagnose_every_blocks=args.diagnose_every,
                        diagnose_max_blocks=args.diagnose_max_blocks,

@@ -39,13 +39,14 @@ from . import friction as fr
 from .friction import GROUPS, N_GROUPS, OCVIRK_TABLE, FrictionParams, friction_pass, ring_prepare
 from .inertia import InertiaParams, total_inertia
 from .torque import DEFAULT_CRANKCASE_PRESSURE_PA, as_pressure_array, gas_torque_per_cylinder, phase_to_crank_angle
+from ..errors import MonitorError
 
 MODES = ("fired", "motored", "cranking")
 FRICTION_MODELS = ("detailed", "chen_flynn", "none")
 RPM = 2.0 * math.pi / 60.0
 
 
-class DynamicsError(ValueError):
+class DynamicsError(MonitorError):
     """Inputs the crank dynamics cannot solve for, or a solution that did not converge."""
 
 

@@ -87,6 +87,7 @@ from numba import njit
 
 from ..engine.config import EngineConfig, EngineConfigError
 from .inertia import InertiaParams
+from ..errors import MonitorError
 
 GROUPS: tuple[str, ...] = ("ring", "skirt", "bearing", "valvetrain", "aux")
 N_GROUPS = len(GROUPS)
@@ -110,7 +111,7 @@ CAM_FLANK_FRACTION = 0.2
 CAM_BLEND_FRACTION = 0.1
 
 
-class FrictionModelError(ValueError):
+class FrictionModelError(MonitorError):
     """Friction data or options that the friction models cannot use."""
 
 
@@ -188,7 +189,7 @@ def ocvirk_load_factor(eps: float) -> float:
            1952.
     """
     if not 0.0 <= eps < 1.0:
-        raise ValueError(f"eccentricity ratio must be in [0, 1), got {eps}")
+        raise FrictionModelError(f"eccentricity ratio must be in [0, 1), got {eps}")
     z = (1.0 - eps) * (1.0 + eps)
     return eps / (z * z) * math.sqrt(math.pi**2 * z + 16.0 * eps * eps)
 
@@ -397,7 +398,7 @@ def ocvirk_eccentricity(load_n: float, mu_pa_s: float, omega_rel_rad_s: float, r
            1952.
     """
     if load_n < 0 or mu_pa_s <= 0 or omega_rel_rad_s <= 0 or radius_m <= 0 or length_m <= 0 or clearance_m <= 0:
-        raise ValueError("ocvirk_eccentricity needs load >= 0 and positive viscosity, speed and dimensions")
+        raise FrictionModelError("ocvirk_eccentricity needs load >= 0 and positive viscosity, speed and dimensions")
     tau = load_n / (mu_pa_s * omega_rel_rad_s * radius_m * length_m**3 / (4.0 * clearance_m**2))
     return float(_ocvirk_eps(tau, OCVIRK_TABLE)[0])
 

@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from ..engine.config import EngineConfig
+from ..errors import MonitorError
 
 
 @dataclass(frozen=True)
@@ -139,7 +140,7 @@ def _inertia(p: InertiaParams, crank_angle_rad, j_const: float) -> tuple[np.ndar
     if phi.ndim != 1:
         phi = phi.ravel()
     if not np.all(np.isfinite(phi)):
-        raise ValueError("crank_angle_rad must be finite")
+        raise MonitorError("crank_angle_rad must be finite")
     out_j = np.empty_like(phi)
     out_dj = np.empty_like(phi)
     _inertia_kernel(phi, np.asarray(p.firing_tdc_rad, dtype=np.float64), p.crank_radius_m, p.conrod_m,

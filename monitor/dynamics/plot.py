@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .crank import CrankResult
+from .crank import CrankResult, DynamicsError
 
 GROUP_LABELS = {
     "ring": "piston rings",
@@ -53,7 +53,7 @@ def plot_friction_png(result: CrankResult, path: str | Path, *, title: str | Non
     if not isinstance(result, CrankResult):
         raise TypeError(f"expected a CrankResult, got {type(result).__name__}")
     if not result.friction_groups_nm:
-        raise ValueError("the result has no friction groups (friction_model='none')")
+        raise DynamicsError("the result has no friction groups (friction_model='none')")
     path = Path(path)
     fig = Figure(figsize=(9.0, 6.0), layout="constrained")
     FigureCanvasAgg(fig)

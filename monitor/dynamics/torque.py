@@ -20,11 +20,12 @@ import math
 import numpy as np
 
 from ..engine.config import EngineConfig
+from ..errors import MonitorError
 
 DEFAULT_CRANKCASE_PRESSURE_PA = 1.0e5
 
 
-class PressureTraceError(ValueError):
+class PressureTraceError(MonitorError):
     """Pressure traces that cannot be used (wrong shape, non-finite or non-positive values)."""
 
 
@@ -185,7 +186,7 @@ def gas_torque_per_cylinder(cfg: EngineConfig, crank_pressures_pa: np.ndarray,
     if p.ndim != 2 or p.shape[0] != cfg.engine.cylinders:
         raise PressureTraceError(f"crank_pressures_pa must be (n_cyl, N), got shape {p.shape}")
     if not math.isfinite(crankcase_pressure_pa) or crankcase_pressure_pa < 0:
-        raise ValueError(f"crankcase_pressure_pa must be finite and >= 0, got {crankcase_pressure_pa}")
+        raise PressureTraceError(f"crankcase_pressure_pa must be finite and >= 0, got {crankcase_pressure_pa}")
     n = p.shape[1]
     phi = np.arange(n) * (4.0 * math.pi / n)
     th = local_angles_rad(cfg, phi)

@@ -25,7 +25,14 @@ import math
 import numpy as np
 from numba import njit
 
+from ..errors import MonitorError
+
 WIEBE_A_DEFAULT = 6.908
+
+
+class ModelInputError(MonitorError):
+    """An operating point or model option outside the range the cycle model and its
+    correlations hold for (the message names the value and the range)."""
 
 
 @njit(cache=True, nogil=True)
@@ -184,7 +191,7 @@ def burn_angle_deg(fraction: float, soc_deg: float, duration_deg: float, form_fa
            DOI 10.2298/TSCI120907006P (the Wiebe law as used there).
     """
     if not 0.0 < fraction < 1.0 - math.exp(-wiebe_a):
-        raise ValueError(f"fraction must be in (0, {1 - math.exp(-wiebe_a):.4f}), got {fraction}")
+        raise ModelInputError(f"fraction must be in (0, {1 - math.exp(-wiebe_a):.4f}), got {fraction}")
     return soc_deg + duration_deg * (-math.log(1.0 - fraction) / wiebe_a) ** (1.0 / (form_factor + 1.0))
 
 
@@ -234,11 +241,11 @@ def bonatesta_form_factor(mean_piston_speed_m_s: float, ignition_deg_btdc: float
            DOI 10.2298/TSCI120907006P, eq. 11.
     """
     if mean_piston_speed_m_s <= 0:
-        raise ValueError(f"mean piston speed must be > 0 m/s, got {mean_piston_speed_m_s}")
+        raise ModelInputError(f"mean piston speed must be > 0 m/s, got {mean_piston_speed_m_s}")
     if ignition_deg_btdc < 0:
-        raise ValueError(f"ignition advance must be >= 0 deg BTDC for this correlation, got {ignition_deg_btdc}")
+        raise ModelInputError(f"ignition advance must be >= 0 deg BTDC for this correlation, got {ignition_deg_btdc}")
     if not 0.0 <= residual_fraction < 0.5:
-        raise ValueError(f"residual fraction must be in [0, 0.5), got {residual_fraction}")
+        raise ModelInputError(f"residual fraction must be in [0, 0.5), got {residual_fraction}")
     return (3.46 * mean_piston_speed_m_s**-0.225 * (1.0 + math.sqrt(ignition_deg_btdc)) ** 0.35
             * (1.0 - residual_coeff * residual_fraction) - 1.0)
 
@@ -271,7 +278,7 @@ def laminar_speed_ratio(lambda_: float) -> float:
            eq. 9.52 and table 9.3.
     """
     if not 0.5 <= lambda_ <= 2.0:
-        raise ValueError(f"lambda must be in [0.5, 2.0], got {lambda_}")
+        raise ModelInputError(f"lambda must be in [0.5, 2.0], got {lambda_}")
     b_m, b_phi, phi_m = 26.32, -84.72, 1.13
 
     def s_l(phi: float) -> float:
@@ -327,8 +334,8 @@ def lindstrom_duration_deg(speed_rpm: float, form_factor: float, lambda_: float 
            eq. 9.52 and table 9.3.
     """
     if speed_rpm <= 0:
-        raise ValueError(f"speed must be > 0 rpm, got {speed_rpm}")
+        raise ModelInputError(f"speed must be > 0 rpm, got {speed_rpm}")
     base = 23.7529 * (3.51e-4 * speed_rpm + 5.71 - form_factor)
     if base <= 5.0:
-        raise ValueError(f"Lindstrom correlation gives a non-physical duration ({base:.1f} deg) for m={form_factor}")
+        raise ModelInputError(f"Lindstrom correlation gives a non-physical duration ({base:.1f} deg) for m={form_factor}")
     return base / math.sqrt(laminar_speed_ratio(lambda_))

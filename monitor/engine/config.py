@@ -21,13 +21,14 @@ from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, get_args, get_origin
+from ..errors import MonitorError
 
 log = logging.getLogger(__name__)
 
 DEFAULT_ENGINE_NAME = "m202.toml"
 
 
-class EngineConfigError(ValueError):
+class EngineConfigError(MonitorError):
     """A bad engine description; ``path`` is the dotted key path of the offending value."""
 
     def __init__(self, path: str, reason: str):

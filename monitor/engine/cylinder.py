@@ -522,7 +522,7 @@ class CycleInputs:
         ]
         for ok, msg in checks:
             if not ok:
-                raise ValueError(msg)
+                raise comb.ModelInputError(msg)
 
 
 @dataclass(frozen=True)
@@ -605,10 +605,10 @@ class CycleModel:
         self.options = options or ModelOptions()
         st = self.options.step_deg
         if isinstance(st, bool) or not isinstance(st, (int, float)) or not math.isfinite(st) or st <= 0:
-            raise ValueError(f"step_deg must be a finite number > 0 that divides 1 deg, got {st!r}")
+            raise comb.ModelInputError(f"step_deg must be a finite number > 0 that divides 1 deg, got {st!r}")
         inv = 1.0 / st
         if abs(inv - round(inv)) > 1e-9 or self.options.step_deg > 1.0:
-            raise ValueError(f"step_deg must divide 1 deg exactly (e.g. 1, 0.5, 0.25), got {self.options.step_deg}")
+            raise comb.ModelInputError(f"step_deg must divide 1 deg exactly (e.g. 1, 0.5, 0.25), got {self.options.step_deg}")
         self._tables: dict[float, object] = {}
         self._last_ivc: dict[tuple, np.ndarray] = {}
 
@@ -802,7 +802,7 @@ class CycleModel:
         for cycles in range(1, opt.max_cycles + 1):
             soc, dur, m = self._combustion_values(inp, geom, y0[S_XR])
             if inp.fired and soc + dur >= evo - 720.0:
-                raise ValueError(f"combustion ends at {soc + dur:.1f} deg ATDC, after exhaust valve opening "
+                raise comb.ModelInputError(f"combustion ends at {soc + dur:.1f} deg ATDC, after exhaust valve opening "
                                  f"({evo - 720.0:.1f} deg): reduce duration or advance ignition")
             par = self._params(inp, geom, tab, soc + 720.0, dur, m)
             # reference state for the Woschni/Chang combustion term: IVC

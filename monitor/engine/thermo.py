@@ -33,6 +33,7 @@ from importlib import resources
 
 import numpy as np
 from numba import njit
+from ..errors import MonitorError
 
 R_UNIVERSAL_J_MOLK = 8.314462618  # CODATA 2018, same as Cantera
 P_STANDARD_PA = 1.0e5  # NASA-9 standard state (1 bar)
@@ -71,7 +72,7 @@ _FORMULA_SPECIES = {
 }
 
 
-class ThermoError(ValueError):
+class ThermoError(MonitorError):
     """Bad thermodynamic input (unknown species, non-physical temperature, bad fuel...)."""
 
 

@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+from monitor.errors import MonitorError
+
 CAUSES = ("none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
           "tooth_pitch", "runout", "load_ripple", "heat_transfer")
 USUAL = {"jitter_ns": 10.0, "tooth_error_deg": 0.01, "runout": 1e-4, "cov_form_factor": 0.03}
@@ -107,7 +109,7 @@ def fired_truth(path: Path) -> list[dict]:
     for t in rec.truth:
         if t.subtopic == "phase" and t.data.get("mode") == "fired":
             return list(t.data["cylinders"])
-    raise ValueError(f"{path}: no fired-phase truth")
+    raise MonitorError(f"{path}: no fired-phase truth")
 
 
 def parameter_error(params: dict, truth: list[dict]) -> float:
@@ -194,7 +196,7 @@ def evaluate(n: int, out: Path, seed: int = 2026, causes=CAUSES, variant: str = 
     from monitor.diagnose.run import diagnose_recording, public_json
 
     if variant not in VARIANTS:
-        raise ValueError(f"unknown variant {variant!r}; known: {sorted(VARIANTS)}")
+        raise MonitorError(f"unknown variant {variant!r}; known: {sorted(VARIANTS)}")
     usual, points, *rest = VARIANTS[variant]
     session = rest[0] if rest else {}
     out.mkdir(parents=True, exist_ok=True)

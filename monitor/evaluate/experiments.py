@@ -27,6 +27,7 @@ from ..engine.cylinder import CycleInputs
 from ..identify.cranking import CrankingModel, fit_compression_ratio
 from ..identify.measurement import MeasurementOperator
 from ..identify.speed import PARAMS, SpeedFitOptions, SpeedModel, fit_speed
+from ..signal.errors import SignalError
 
 NOMINAL = {"form_factor": 4.03, "duration_deg": 63.4, "cf_heat": 1.0}
 TRUTH_FACTORS = [(1.00, 1.00, 1.00), (1.05, 0.97, 1.10), (0.95, 1.02, 0.90), (1.02, 1.00, 1.05)]
@@ -51,7 +52,7 @@ def measure_omega(cfg: EngineConfig, omega_true_rad_s: np.ndarray, *, n_cycles: 
     ticks, counters, cam = syn.edge_arrays()
     blocks = process_edges(cfg, ticks, counters, cam, SignalOptions(cycles_per_block=n_cycles, pitch_learning="off"))
     if not blocks:
-        raise RuntimeError("the signal chain produced no averaged block")
+        raise SignalError("the signal chain produced no averaged block")
     b = blocks[0]
     return np.asarray(b.omega_rad_s), float(b.noise_rad_s), float(b.smoothing_lambda)
 

@@ -39,13 +39,14 @@ import numpy as np
 from ..dynamics.inertia import InertiaParams, engine_inertia
 from ..engine.config import EngineConfig
 from ..engine.geometry import Geometry, volume_array
+from ..errors import MonitorError
 
 __all__ = ["InertiaError", "InertiaFit", "gas_work_j", "fit_rotating_inertia"]
 
 DEFAULT_CRANKCASE_PRESSURE_PA = 1.0e5
 
 
-class InertiaError(ValueError):
+class InertiaError(MonitorError):
     """Data the inertia fit cannot use (what and why)."""
 
 

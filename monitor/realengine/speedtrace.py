@@ -28,7 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from ..errors import MonitorError
 from ..signal.daq import tooth_intervals
+
+
+class StudyInputError(MonitorError):
+    """The records hold too little for the real-engine study (no fired cycle, too few cycles)."""
 
 __all__ = ["IntervalTrace", "IntervalOperator", "interval_trace", "mean_pitch_error"]
 
@@ -120,7 +125,7 @@ def interval_trace(records, pitch_error: np.ndarray | None = None, *, mode: str 
                              t_file + c.tdc_position / rec.sample_rate_hz, rel0[sel]))
         t_file += rec.n_samples / rec.sample_rate_hz + 1.0
     if not cand:
-        raise ValueError(f"no complete {mode} cycle with regular tooth intervals in the records")
+        raise StudyInputError(f"no complete {mode} cycle with regular tooth intervals in the records")
     # the complete interval set: the largest one seen (a cycle missing an interval is dropped)
     full = max({c[0] for c in cand}, key=len)
     use = [c for c in cand if c[0] == full]

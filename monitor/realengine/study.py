@@ -38,7 +38,7 @@ from ..engine.cylinder import CycleInputs
 from ..engine.geometry import Geometry, volume_array
 from ..identify.pressure import PressureTrace, fit_pressure
 from ..identify.speed import SpeedFitOptions, fit_speed
-from .speedtrace import IntervalOperator, IntervalTrace, interval_trace, speed_noise_rad_s
+from .speedtrace import IntervalOperator, StudyInputError, IntervalTrace, interval_trace, speed_noise_rad_s
 
 __all__ = ["REAL_REL_BOUNDS", "PointStudy", "measured_imep_pa", "pressure_reference", "study_point",
            "fuel_for"]
@@ -175,7 +175,7 @@ def study_point(cfg: EngineConfig, name: str, records, gain_bar_per_v: float, pi
         if progress:
             progress(f"{name}: pressure fit {i + 1}/{len(records)}")
     if not pres:
-        raise ValueError(f"{name}: no fired cycles with pressure in the records")
+        raise StudyInputError(f"{name}: no fired cycles with pressure in the records")
     trace = interval_trace(records, pitch_error)
     soc = float(np.average([p["soc_deg_atdc"] for p in pres], weights=[p["cycles"] for p in pres]))
     pin = float(np.average([p["intake_pressure_pa"] for p in pres], weights=[p["cycles"] for p in pres]))
@@ -217,7 +217,7 @@ def diagnose_point(cfg: EngineConfig, trace: IntervalTrace, op: CycleInputs, opr
         cfg = cfg.replace(inertia={"flywheel": i.flywheel - j_gen, "dynamometer": j_gen})
     n = trace.n_cycles
     if n < 4:
-        raise ValueError(f"diagnosis needs at least 4 fired cycles, got {n}")
+        raise StudyInputError(f"diagnosis needs at least 4 fired cycles, got {n}")
     grid = np.vstack([opr.to_grid(row) for row in trace.omega_cycles_rad_s])
     data = DiagnosisInput(cfg=cfg, op=op, trace_a=grid[0::2].mean(axis=0), trace_b=grid[1::2].mean(axis=0),
                           trace_all=grid.mean(axis=0), smoothing_lambda=0.0, load_torque_nm=None, cycles=grid,

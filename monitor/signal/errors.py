@@ -1,8 +1,10 @@
 """Errors raised by the signal chain. All are ``ValueError`` subclasses that say what and why."""
 from __future__ import annotations
 
+from ..errors import MonitorError
 
-class SignalError(ValueError):
+
+class SignalError(MonitorError):
     """Base class of every error the signal chain raises on bad input or configuration."""
 
 

@@ -5,6 +5,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import EdgeInputError, SignalError
+
 
 @dataclass(frozen=True)
 class EdgeBatch:
@@ -26,15 +28,15 @@ class EdgeBatch:
         t = np.asarray(self.ticks, dtype=np.int64)
         object.__setattr__(self, "ticks", t)
         if t.ndim != 1:
-            raise ValueError(f"EdgeBatch.ticks must be 1-D, got shape {t.shape}")
+            raise EdgeInputError(f"EdgeBatch.ticks must be 1-D, got shape {t.shape}")
         if not 0 <= int(self.counter) < 65536:
-            raise ValueError(f"EdgeBatch.counter must be in 0..65535, got {self.counter}")
+            raise EdgeInputError(f"EdgeBatch.counter must be in 0..65535, got {self.counter}")
         if self.cam is not None:
             c = np.asarray(self.cam, dtype=np.int8)
             if c.shape != t.shape:
-                raise ValueError(f"EdgeBatch.cam has {c.size} values for {t.size} edges")
+                raise EdgeInputError(f"EdgeBatch.cam has {c.size} values for {t.size} edges")
             if c.size and (c.min() < 0 or c.max() > 1):
-                raise ValueError("EdgeBatch.cam values must be 0 or 1")
+                raise EdgeInputError("EdgeBatch.cam values must be 0 or 1")
             object.__setattr__(self, "cam", c)
 
     def __len__(self) -> int:
@@ -60,12 +62,12 @@ class OperatingPoint:
 
     def __post_init__(self) -> None:
         if self.mode not in self.MODES:
-            raise ValueError(f"operating point mode must be one of {self.MODES}, got {self.mode!r}")
+            raise SignalError(f"operating point mode must be one of {self.MODES}, got {self.mode!r}")
 
     @classmethod
     def from_json(cls, obj: dict, log_time_ns: int = 0) -> "OperatingPoint":
         if not isinstance(obj, dict):
-            raise ValueError(f"operating point must be a JSON object, got {type(obj).__name__}")
+            raise SignalError(f"operating point must be a JSON object, got {type(obj).__name__}")
         known = {"mode", "speed_rpm", "load_torque_nm", "ignition_deg_btdc", "lambda", "intake_pressure_pa",
                  "intake_temperature_k", "coolant_temperature_k"}
         kw = {}
@@ -73,12 +75,12 @@ class OperatingPoint:
             if k in obj and obj[k] is not None:
                 v = obj[k]
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise ValueError(f"operating point {k} must be a number, got {v!r}")
+                    raise SignalError(f"operating point {k} must be a number, got {v!r}")
                 kw[k] = float(v)
         if "lambda" in obj and obj["lambda"] is not None:
             v = obj["lambda"]
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"operating point lambda must be a number, got {v!r}")
+                raise SignalError(f"operating point lambda must be a number, got {v!r}")
             kw["lambda_"] = float(v)
         return cls(mode=obj.get("mode", "fired"), log_time_ns=log_time_ns,
                    extra={k: v for k, v in obj.items() if k not in known}, **kw)
