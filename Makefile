@@ -18,7 +18,7 @@ export XDG_CACHE_HOME    := $(TMPENV)/cache
 export OPENBLAS_NUM_THREADS := 1
 export MPLBACKEND        := Agg
 
-.PHONY: test bench demo install clean test-slow soak diagnose-eval foreign-eval genset paper-lesson
+.PHONY: lint test bench demo install clean test-slow soak diagnose-eval foreign-eval genset paper-lesson
 
 $(PY):
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (or set PYTHON=...)"; exit 1; }
@@ -31,6 +31,11 @@ $(STAMP): $(PY) pyproject.toml
 	@touch $(STAMP)
 
 install: $(STAMP)
+
+# ruff on everything, mypy on the physics (clean: keep it so)
+lint: $(STAMP)
+	$(VENV)/bin/ruff check monitor replay benchmarks tests
+	$(PY) -m mypy monitor/engine monitor/dynamics --ignore-missing-imports --follow-imports=silent
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -18,7 +18,6 @@ compute time / engine time (< 1: faster than real time). Medians after one warm-
 from __future__ import annotations
 
 import os
-import statistics
 import tempfile
 import time
 from benchmarks._timing import median_time

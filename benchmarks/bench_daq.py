@@ -17,9 +17,7 @@ Real files are read from ../shared/data/tue-genset when present (never copied).
 from __future__ import annotations
 
 import gzip
-import statistics
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np

@@ -98,7 +98,7 @@ def _with_affinity(cpus, fn):
 def run(quick: bool = False) -> dict:
     from monitor.engine.config import load_engine
     from monitor.node import NodeOptions
-    from monitor.worker import IdentifyOptions, Identifier, SessionMemory
+    from monitor.worker import IdentifyOptions
 
     cfg = load_engine()
     repeats = 1 if quick else 3
@@ -126,7 +126,7 @@ def run(quick: bool = False) -> dict:
                 continue
             walls, steadies, summ = [], [], None
             for _ in range(1 if name == "full" else repeats):
-                def go():
+                def go(io=io):
                     return _replay(rec, NodeOptions(overflow="wait", identify=io, diagnose_every_blocks=0), sink_dir=tmp / "log")
                 (summ, wall, results), pinned = _with_affinity(cpus, go) if cpus else (go(), False)
                 walls.append(wall)

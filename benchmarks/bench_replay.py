@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import json
 import os
-import statistics
 import tempfile
-import time
 
 import numpy as np
 from benchmarks._timing import median_time

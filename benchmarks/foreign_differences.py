@@ -274,7 +274,7 @@ def render(o: dict) -> str:
           "duration id/truth | CF | MFB50 err [deg] | 10-90 err [%] |", "|---" * 8 + "|"]
     for k, v in o["fits"].items():
         c = v["cylinders"]
-        mean = lambda key: float(np.mean([x[key] for x in c]))  # noqa: E731
+        mean = lambda key, c=c: float(np.mean([x[key] for x in c]))  # noqa: E731
         L.append(f"| {k} | {v['residual_rms_rad_s']:.4f} | {len(v['active_bounds'])} | {mean('m'):.2f}/{mean('m_truth'):.2f} | "
                  f"{mean('duration_deg'):.1f}/{mean('duration_truth_deg'):.1f} | {mean('cf_heat'):.3f} | "
                  f"{min(x['mfb50_error_deg'] for x in c):+.2f}..{max(x['mfb50_error_deg'] for x in c):+.2f} | "

@@ -103,7 +103,7 @@ def truth_from_key(key: dict, case: dict | None = None) -> dict:
         nom, st = nominal.get(k, {}), steady.get(k, {})
         c: dict = {"cylinder": k, "source": {}}
 
-        def pick(name, st_key, nom_key):
+        def pick(name, st_key, nom_key, c=c, st=st, nom=nom):
             if st.get(st_key) is not None:
                 c[name] = float(st[st_key])
                 c["source"][name] = f"key summary.per_cylinder.{st_key} (steady-cycle mean)"
@@ -485,7 +485,7 @@ def render_markdown(report: dict) -> str:
             vc += f"; a model difference: {md.get('why')}"
         w, rt = r.get("wall_s", {}), r.get("real_time_ratio", {})
 
-        def step(k):
+        def step(k, w=w, rt=rt):
             return "n/a" if w.get(k) is None else f"{w[k]:.1f} ({_f(rt.get(k), '.2f')})"
         res = r.get("residual_rms_rad_s")
         L.append("| " + " | ".join(_md_cell(x) for x in (

@@ -485,6 +485,7 @@ def write_recording(out: str | os.PathLike, cfg: EngineConfig, files: list[FileI
     msgs: list[tuple[int, int, str, object]] = []  # (log_time_ns, order, kind, payload)
     t_file = float(o.start_time_s)
     seq_offset = 0
+    last_seq = 0  # the last edge sequence number of the previous file
     cycle_no = 0
     order = 0
     per_file = []

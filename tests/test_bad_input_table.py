@@ -14,7 +14,6 @@ import contextlib
 import gzip
 import io
 import json
-import os
 import pathlib
 import shutil
 import subprocess
@@ -391,7 +390,7 @@ def _cases() -> list[Case]:
                     (["nonsense-command"], 2),
                     ([], 2)):
         label = " ".join(a.replace(str(ROOT) + "/", "") for a in argv) or "(no arguments)"
-        add(g, label, (lambda a: lambda w: [x.replace("W/", f"{w}/") for x in a])(argv), e, fast=True)
+        add(g, label, (lambda args: lambda w: [x.replace("W/", f"{w}/") for x in args])(argv), e, fast=True)
 
     # --- engine files
     g = "engine file (simulate --engine F)"

@@ -167,4 +167,4 @@ def test_package_exports_are_lazy():
     import monitor.bench as b
 
     with pytest.raises(AttributeError, match="no attribute"):
-        b.not_there
+        _ = b.not_there

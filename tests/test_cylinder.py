@@ -1,5 +1,4 @@
 """Acceptance tests of the two-zone cycle model (issue 2)."""
-import math
 
 import numpy as np
 import pytest

@@ -82,7 +82,7 @@ def test_kernel_bearing_table_matches_closed_form():
                 eps, z = 0.0, 1.0
             else:  # root in w = 1 - eps on a log scale, so that 1 - eps^2 keeps its digits near eps = 1
 
-                def g(lnw):
+                def g(lnw, load=load, lam0=lam0):
                     w = math.exp(lnw)
                     e, zz = 1 - w, w * (2 - w)
                     return math.log(e) - 2 * math.log(zz) + 0.5 * math.log(math.pi**2 * zz + 16 * e * e) - math.log(
@@ -92,7 +92,7 @@ def test_kernel_bearing_table_matches_closed_form():
                 w = math.exp(lnw)
                 eps, z = 1 - w, w * (2 - w)
                 if eps < 1e-3:  # small eps: solve for eps directly
-                    eps = optimize.brentq(lambda e: math.log(fr.ocvirk_load_factor(e)) - math.log(load / lam0),
+                    eps = optimize.brentq(lambda e, load=load, lam0=lam0: math.log(fr.ocvirk_load_factor(e)) - math.log(load / lam0),
                                           1e-300, 0.5, xtol=1e-300, rtol=1e-15)
                     z = (1 - eps) * (1 + eps)
             exact = 2 * math.pi * MU * omega * R**3 * L / (C * math.sqrt(z)) + 0.5 * eps * C * load * math.sin(

@@ -258,7 +258,7 @@ def test_real_calibration_and_inertia_stable(cfg):
     assert np.all((gains > 14.2) & (gains < 14.7)) and np.ptp(gains) < 0.25
     assert np.all(np.abs(shifts) < 0.3) and np.ptp(shifts) < 0.25
     assert np.all((js > 0.0240) & (js < 0.0256)) and np.ptp(js) / js.mean() < 0.03
-    for name, (fi, cal, j) in recs.items():
+    for name, (_fi, cal, j) in recs.items():
         f = cal.fit
         assert f.residual_rms_pa < 0.13e5, name
         # the model-free polytropic offset agrees with the model-based one (0.02 V measured)

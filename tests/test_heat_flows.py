@@ -1,6 +1,5 @@
 import math
 
-import pytest
 
 from monitor.engine import flows, heat_transfer as ht
 

@@ -140,7 +140,7 @@ def test_payloads_validate_against_their_json_schemas(tmp_path):
     seen = {}
     for path in (p, q):
         with open(path, "rb") as f:
-            for schema, channel, msg in make_reader(f).iter_messages():
+            for schema, _channel, msg in make_reader(f).iter_messages():
                 jsonschema.validate(json.loads(msg.data), json.loads(schema.data))
                 seen[schema.name] = json.loads(schema.data)
     assert len(seen) == 6

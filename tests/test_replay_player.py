@@ -64,7 +64,7 @@ def test_realtime_pacing_follows_log_time(rec_path, speed):
 def test_realtime_does_not_sleep_when_the_consumer_is_slow(rec_path):
     fc = FakeClock()
     player = Player(rec_path, realtime=True, clock=fc.clock, sleep=fc.sleep)
-    for ev in player:
+    for _ev in player:
         fc.t += 1.0  # the consumer takes 1 s per event, far behind bench time
     assert fc.sleeps == []
 
@@ -85,7 +85,7 @@ def test_progress_and_run_callback(rec_path):
 def test_stop_from_the_consumer_and_from_another_thread(rec_path):
     player = Player(rec_path)
     n = 0
-    for ev in player:
+    for _ev in player:
         n += 1
         if n == 10:
             player.stop()

@@ -1,6 +1,5 @@
 """The paper's sensitivity study (issue 3): orders of magnitude and signs, not the paper's
 exact figures (README states ours beside theirs)."""
-import numpy as np
 import pytest
 
 from monitor.sensitivity import run_sensitivity

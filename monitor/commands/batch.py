@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from monitor.batch import BatchError, BatchOptions, run_batch
 
     recordings, missing = expand_each(list(args.recordings))
-    for item, why in missing.items():
+    for why in missing.values():
         print(f"monitor batch: skipped: {why}", file=sys.stderr)
     if not recordings:
         print("monitor batch: error: no recording to analyse (every path was skipped)", file=sys.stderr)
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
               f"{report.failed} failed  ({report.scheduler}, {report.workers} worker(s), {report.wall_s:.1f} s)")
         for path, msg in report.failures.items():
             print(f"  failed: {path}: {msg}")
-        for item, why in missing.items():
+        for why in missing.values():
             print(f"  skipped: {why}")
         print(f"table   {report.table}")
         for p in report.plots:

@@ -799,7 +799,7 @@ class CycleModel:
         n_steps = n_closed if opt.closed_only else int(round(720.0 / dth))
         converged = False
         cycles = 0
-        for cycles in range(1, opt.max_cycles + 1):
+        for cycles in range(1, opt.max_cycles + 1):  # noqa: B007 - the count goes into the result
             soc, dur, m = self._combustion_values(inp, geom, y0[S_XR])
             if inp.fired and soc + dur >= evo - 720.0:
                 raise comb.ModelInputError(f"combustion ends at {soc + dur:.1f} deg ATDC, after exhaust valve opening "

@@ -470,7 +470,7 @@ def solve_equilibrium(bred, b_ar, gt, ln_p, n_out, work_pi):
         err = max(err, abs(f[k]) / sc[k])
     status = STATUS_MAXITER
     it = 0
-    for it in range(1, 101):
+    for it in range(1, 101):  # noqa: B007 - the count is returned
         if err < 1e-13:
             status = STATUS_OK
             break

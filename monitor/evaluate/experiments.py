@@ -76,7 +76,7 @@ class ExperimentResult:
 
 def _compare(name, truth, fit, truth_imep, noise, t0, extra) -> ExperimentResult:
     errs, fitted = [], []
-    for k, (tr, c) in enumerate(zip(truth, fit.cylinders)):
+    for tr, c in zip(truth, fit.cylinders):
         e = {p: c[p] / tr[q] - 1.0 for q, p in enumerate(PARAMS)}
         errs.append(e)
         fitted.append({p: c[p] for p in PARAMS} | {"imep_pa": c["imep_pa"]})
