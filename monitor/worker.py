@@ -60,14 +60,15 @@ import numpy as np
 
 from .engine.config import EngineConfig
 from .engine.cylinder import CycleInputs
+from .errors import MonitorError
+from .model import CombustionParams, ParamLayout
 from .results import BlockResult, CylinderResult
 from .signal.types import OperatingPoint
 
 STRATEGIES = ("reuse", "full")
-PARAMS = ("form_factor", "duration_deg", "cf_heat")
 
 
-class WorkerError(ValueError):
+class WorkerError(MonitorError):
     """Bad worker/identifier settings or input."""
 
 
@@ -291,8 +292,12 @@ def fired_reference_ripple(cfg: EngineConfig, op: OperatingPoint | None, speed_r
     c = cfg.replace(engine={"compression_ratio": float(compression_ratio)})
     inputs = replace(inputs_for(op, fired=True), speed_rpm=float(speed_rpm))
     m0, d0 = fired_start_values(c, inputs)
-    sim = SpeedModel(c, inputs).omega([(m0, d0, 1.0)] * c.engine.cylinders)
+    sim = SpeedModel(c, inputs).omega([CombustionParams(m0, d0)] * c.engine.cylinders)
     return sim / sim.mean() - 1.0
+
+
+def _params(c: CylinderResult) -> CombustionParams:
+    return CombustionParams(c.form_factor, c.duration_deg, c.cf_heat)
 
 
 def base_result(item: WorkItem, status: str = "ok", **kw) -> BlockResult:
@@ -564,8 +569,7 @@ class Identifier:
         with mem.lock:
             mem.last_op_id, mem.last_cfg, mem.last_speed_rpm = item.op_id, cfg_id, speed
             mem.last_inputs = inputs
-            mem.last_start = [{"form_factor": c.form_factor, "duration_deg": c.duration_deg, "cf_heat": c.cf_heat}
-                              for c in res.cylinders]
+            mem.last_start = [_params(c).to_dict() for c in res.cylinders]
 
     def _full_fit(self, item: WorkItem, cfg_id: EngineConfig, inputs: CycleInputs, speed: float,
                   start: list[dict] | None) -> BlockResult:
@@ -612,42 +616,42 @@ class Identifier:
                           model_evaluations=fit.fit.model_evaluations, warm_start=start is not None,
                           warnings=warnings)
         if self.options.strategy == "reuse":
-            x = np.array([[c.form_factor, c.duration_deg, c.cf_heat] for c in cyls]).ravel()
-            self._ref = self._build_reference(item, cfg_id, inputs, model, x, fit.fit.lower, fit.fit.upper,
-                                              float(fit.residual_rms_rad_s), fo.share_cf, n)
+            self._ref = self._build_reference(item, cfg_id, inputs, model, [_params(c) for c in cyls],
+                                              fit.fit.lower, fit.fit.upper, float(fit.residual_rms_rad_s),
+                                              fo.share_cf, n)
         res.fit_wall_time_s = time.perf_counter() - t0
         return res
 
-    def _build_reference(self, item: WorkItem, cfg_id: EngineConfig, inputs: CycleInputs, model, x: np.ndarray,
-                         lower, upper,
+    def _build_reference(self, item: WorkItem, cfg_id: EngineConfig, inputs: CycleInputs, model,
+                         per: list[CombustionParams], lower, upper,
                          residual_rms: float, share_cf: bool, n: int) -> _Reference | None:
         """Pressures and Jacobian at the fit's solution (structured finite differences)."""
         if share_cf:  # the reuse step is written for per-cylinder CF; shared CF always gets full fits
             return None
+        layout = ParamLayout(n)
         meas = self._measurement(cfg_id, item.smoothing_lambda)
-        per = [tuple(x[3 * k:3 * k + 3]) for k in range(n)]
         base = [model.cylinder(k, *p) for k, p in enumerate(per)]
         P = np.vstack([b.pressure_pa for b in base])
         om0 = meas(model.crank(P).omega_rad_s)
-        J = np.empty((720, 3 * n))
-        gi = np.empty((n, 3))
-        gm = np.empty((n, 3))
-        for k in range(n):
-            for q in range(3):
-                p = list(per[k])
-                h = self.options.jacobian_rel_step * max(abs(p[q]), 1e-6)
-                if p[q] + h > upper[3 * k + q]:
-                    h = -h
-                p[q] += h
-                r = model.jac_models[k].run(replace(model.op, form_factor=p[0], duration_deg=p[1], cf_heat=p[2]),
-                                            ivc_state=base[k].ivc_state)
-                P2 = P.copy()
-                P2[k] = r.pressure_pa
-                J[:, 3 * k + q] = (meas(model.crank(P2).omega_rad_s) - om0) / h
-                gi[k, q] = (r.imep_net_pa - base[k].imep_net_pa) / h
-                gm[k, q] = (r.mfb50_deg_atdc - base[k].mfb50_deg_atdc) / h
+        J = np.empty((720, layout.size))
+        gi = np.empty((n, len(layout.per_cylinder)))
+        gm = np.empty_like(gi)
+        for j in range(layout.size):
+            k, name = layout.entry(j)
+            q = layout.per_cylinder.index(name)
+            v = getattr(per[k], name)
+            h = self.options.jacobian_rel_step * max(abs(v), 1e-6)
+            if v + h > upper[j]:
+                h = -h
+            r = model.jac_models[k].run(replace(per[k], **{name: v + h}).inputs(model.op),
+                                        ivc_state=base[k].ivc_state)
+            P2 = P.copy()
+            P2[k] = r.pressure_pa
+            J[:, j] = (meas(model.crank(P2).omega_rad_s) - om0) / h
+            gi[k, q] = (r.imep_net_pa - base[k].imep_net_pa) / h
+            gm[k, q] = (r.mfb50_deg_atdc - base[k].mfb50_deg_atdc) / h
         return _Reference(op_id=item.op_id, cfg_id=cfg_id, inputs=inputs, crank_model=model.crank_model,
-                          speed_rpm=float(model.op.speed_rpm), x=x.copy(), lo=np.asarray(lower, float),
+                          speed_rpm=float(model.op.speed_rpm), x=layout.to_vector(per), lo=np.asarray(lower, float),
                           hi=np.asarray(upper, float), pressures=P, jac=J,
                           imep_pa=np.array([b.imep_net_pa for b in base]),
                           mfb50_deg=np.array([b.mfb50_deg_atdc for b in base]), imep_grad=gi, mfb50_grad=gm,
@@ -660,7 +664,7 @@ class Identifier:
 
         model = SpeedModel(ref.cfg_id, replace(ref.inputs, speed_rpm=speed), self._fit_options())
         n = ref.cfg_id.engine.cylinders
-        base = [model.cylinder(k, *ref.x[3 * k:3 * k + 3]) for k in range(n)]
+        base = [model.cylinder(k, *p) for k, p in enumerate(ParamLayout(n).from_vector(ref.x))]
         ref.pressures = np.vstack([b.pressure_pa for b in base])
         ref.imep_pa = np.array([b.imep_net_pa for b in base])
         ref.mfb50_deg = np.array([b.mfb50_deg_atdc for b in base])
@@ -689,6 +693,7 @@ class Identifier:
         sw = np.sqrt(self._weights(cfg_id))
         Jw = ref.jac * sw[:, None]
         n = cfg_id.engine.cylinders
+        layout = ParamLayout(n)
         limit = o.residual_growth * max(ref.residual_rms, float(item.noise_rad_s))
 
         bounded = o.reuse_active_bounds
@@ -740,9 +745,8 @@ class Identifier:
         base_x, imep_base, mfb_base = ref.x, ref.imep_pa, ref.mfb50_deg
         for _ in range(o.refine_steps):
             # exact residual at x (cylinders re-run from the reference IVC states), one more step
-            runs = [ref.model.jac_models[k].run(replace(ref.model.op, form_factor=x[3 * k],
-                                                        duration_deg=x[3 * k + 1], cf_heat=x[3 * k + 2]),
-                                                ivc_state=ref.ivc_states[k]) for k in range(n)]
+            runs = [ref.model.jac_models[k].run(p.inputs(ref.model.op), ivc_state=ref.ivc_states[k])
+                    for k, p in enumerate(layout.from_vector(x))]
             P1 = np.vstack([r.pressure_pa for r in runs])
             r1 = om - crank(P1)
             dx1 = step(r1, x)
@@ -766,14 +770,15 @@ class Identifier:
             se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         except np.linalg.LinAlgError:  # pragma: no cover
             se = np.full(npar, np.nan)
-        d3 = dx.reshape(n, 3)
+        d3 = np.array([p.as_array() for p in layout.from_vector(dx)])
         imep = imep_base + np.sum(ref.imep_grad * d3, axis=1)
         mfb = mfb_base + np.sum(ref.mfb50_grad * d3, axis=1)
-        cyls = [CylinderResult(cylinder=k + 1, form_factor=float(x[3 * k]), duration_deg=float(x[3 * k + 1]),
-                               cf_heat=float(x[3 * k + 2]), imep_pa=float(imep[k]), mfb50_deg_atdc=float(mfb[k]),
-                               form_factor_stderr=float(se[3 * k]), duration_deg_stderr=float(se[3 * k + 1]),
-                               cf_heat_stderr=float(se[3 * k + 2]),
-                               compression_ratio=float(cfg_id.engine.compression_ratio)) for k in range(n)]
+        cyls = [CylinderResult(cylinder=k + 1, form_factor=float(p.form_factor), duration_deg=float(p.duration_deg),
+                               cf_heat=float(p.cf_heat), imep_pa=float(imep[k]), mfb50_deg_atdc=float(mfb[k]),
+                               form_factor_stderr=float(e.form_factor), duration_deg_stderr=float(e.duration_deg),
+                               cf_heat_stderr=float(e.cf_heat),
+                               compression_ratio=float(cfg_id.engine.compression_ratio))
+                for k, (p, e) in enumerate(zip(layout.from_vector(x), layout.from_vector(se)))]
         ref.steps += 1
         self.reuse_steps += 1
         self.memory.count("reuse_steps")

@@ -135,7 +135,8 @@ def test_speed_warm_start_lands_on_the_cold_optimum(engine):
     of the standard errors, with fewer model runs, and its final trace is the full
     periodic model (a new model started from scratch gives the same omega)."""
     from monitor.identify.cranking import cycle_mean_speed_rpm
-    from monitor.identify.speed import PARAMS, SpeedModel, fit_speed
+    from monitor.identify.speed import SpeedModel, fit_speed
+    from monitor.model import PARAMS
 
     op = CycleInputs(speed_rpm=3000.0, ignition_deg_btdc=35.0)
     truth = ex.truth_parameters(engine.engine.cylinders)

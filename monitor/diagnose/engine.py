@@ -50,6 +50,7 @@ from ..identify.cranking import cycle_mean_speed_rpm, fit_compression_ratio
 from ..identify.lm import fit
 from ..identify.measurement import MeasurementOperator
 from ..identify.speed import smoothed_trace_dof, torque_sigma_nm
+from ..model import ParamLayout
 from ..signal.smoothing import periodic_smoothing_spline
 from ..worker import inputs_from_op
 from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, apply_torsion, runout_amplitude,
@@ -195,6 +196,9 @@ class DiagnosisInput:
         measured mean speed), so the shapes are compared about their means here and in
         :meth:`Diagnoser.residual`."""
         return _half_noise(self.trace_a, self.trace_b)
+
+
+WIEBE = ("form_factor", "duration_deg")  # the Wiebe parameters every variant fits
 
 
 @dataclass
@@ -344,8 +348,8 @@ class Diagnoser:
         for k, t in tg.items():
             if not 1 <= int(k) <= self.model.n:
                 continue
-            m, dur = P.per_cylinder[int(k) - 1] if P.per_cylinder else (P.form_factor, P.duration_deg)
-            model = self._cycle_imep_pa(self.model.pressure(m, dur, P.cf_heat, cr, P.combustion_efficiency), cr)
+            c = P.per_cylinder[int(k) - 1] if P.per_cylinder else P
+            model = self._cycle_imep_pa(self.model.pressure(c.form_factor, c.duration_deg, P.cf_heat, cr, P.combustion_efficiency), cr)
             rows.append((float(t["imep_pa"]) - model) / float(t["sigma_pa"]))
         return rows
 
@@ -427,6 +431,7 @@ class Diagnoser:
         n = cfg.engine.cylinders
         m, d = base_x
         bm, bd = self.base_spec().lo, self.base_spec().hi
+        lay = ParamLayout(n, params=WIEBE)
         cr0 = cfg.engine.compression_ratio
         eta0 = float(cfg.model.combustion_efficiency)
         out = [
@@ -457,13 +462,9 @@ class Diagnoser:
                  lambda x: Params(x[0], x[1], torsion=(10 ** x[2], x[3]), torsion_at="crank"),
                  "flexible crankshaft (engine masses | crank k, c | flywheel with the sensor), natural frequency "
                  "and damping identified"),
-            Spec("cylinder_imbalance", "cylinder_imbalance",
-                 [f"{p}_{k + 1}" for k in range(n) for p in ("form_factor", "duration_deg")],
-                 [v for _ in range(n) for v in (m, d)], [v for _ in range(n) for v in bm],
-                 [v for _ in range(n) for v in bd],
-                 lambda x: Params(float(np.mean(x[0::2])), float(np.mean(x[1::2])),
-                                  per_cylinder=[(x[2 * k], x[2 * k + 1]) for k in range(n)]),
-                 "per-cylinder Wiebe m and duration instead of shared ones"),
+            Spec("cylinder_imbalance", "cylinder_imbalance", lay.names, *(list(lay.uniform(dict(zip(WIEBE, v))))
+                                                                         for v in ((m, d), bm, bd)),
+                 lambda x: _imbalance(lay, x), "per-cylinder Wiebe m and duration instead of shared ones"),
         ]
         # a run-out is first order: not separable from an engine that ripples at order 1 (n <= 2)
         runout_free = abs(1.0 / (n / 2.0) - round(1.0 / (n / 2.0))) > 1e-9
@@ -911,6 +912,13 @@ class Diagnoser:
                 if fn > 0.9 * 3000.0:  # stiff limit: the rigid model again
                     f.score = min(f.score, 0.0)
         return findings
+
+
+def _imbalance(layout: ParamLayout, x) -> Params:
+    """The imbalance variant's Params: per-cylinder m and duration, their means shared."""
+    per = layout.from_vector(x)
+    return Params(float(np.mean([c.form_factor for c in per])), float(np.mean([c.duration_deg for c in per])),
+                  per_cylinder=per)
 
 
 def _cylinder_spread(p: dict, n: int) -> float:

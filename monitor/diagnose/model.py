@@ -34,6 +34,7 @@ from ..dynamics.crank import CrankModel, simulate_crank
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
 from ..identify.measurement import MeasurementOperator
+from ..model import CombustionParams
 
 GROUPS = ("ring", "skirt", "bearing", "valvetrain", "aux")
 
@@ -98,7 +99,7 @@ class Params:
     duration_deg: float
     cf_heat: float = 1.0
     compression_ratio: float | None = None
-    per_cylinder: list[tuple[float, float]] | None = None
+    per_cylinder: list[CombustionParams] | None = None  # their m and duration (CF: cf_heat)
     friction: dict = field(default_factory=dict)
     torsion: tuple[float, float] | None = None  # (fn_hz, zeta)
     torsion_at: str = "shaft"  # "shaft" (flywheel | dyno) or "crank" (engine masses | flywheel)
@@ -164,7 +165,8 @@ class DiagModel:
         cr = x.compression_ratio or self.cfg.engine.compression_ratio
         pcs = []
         for k in range(self.n):
-            m, d = x.per_cylinder[k] if x.per_cylinder else (x.form_factor, x.duration_deg)
+            c = x.per_cylinder[k] if x.per_cylinder else x
+            m, d = c.form_factor, c.duration_deg
             if self.motored:
                 pcs.append(self.motored_pressure(cr, x.cf_heat))
                 continue

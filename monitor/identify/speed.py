@@ -24,13 +24,17 @@ import numpy as np
 from ..dynamics.crank import CrankModel, simulate_crank
 from ..engine.config import EngineConfig
 from ..engine.cylinder import S_MU, S_TU, S_XR, CycleInputs, CycleModel, ModelOptions
+from ..errors import MonitorError
+from ..model import PARAMS, CombustionParams, ParamLayout
 from .cranking import cycle_mean_speed_rpm
 from .lm import FitResult, fit
 from .pressure import fired_start_values
-
-PARAMS = ("form_factor", "duration_deg", "cf_heat")
 TORQUE_SIGMA_REL = 0.0025  # dynamometer torque: a class-0.1 torque flange with margin
 TORQUE_SIGMA_MIN_NM = 0.2
+
+
+class SpeedFitError(MonitorError):
+    """A measured trace or fit setting the speed fit cannot use."""
 
 
 def torque_sigma_nm(torque_nm: float | None) -> float | None:
@@ -265,13 +269,6 @@ class SpeedModel:
                               friction_scales=o.friction_scales)
 
 
-def _unpack(x: np.ndarray, n_cyl: int, share_cf: bool) -> list[tuple[float, float, float]]:
-    if share_cf:
-        cf = x[-1]
-        return [(x[2 * k], x[2 * k + 1], cf) for k in range(n_cyl)]
-    return [(x[3 * k], x[3 * k + 1], x[3 * k + 2]) for k in range(n_cyl)]
-
-
 def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, *,
               start: Sequence[dict] | dict | None = None, reference: dict | None = None,
               options: SpeedFitOptions | None = None, weights: np.ndarray | None = None,
@@ -302,7 +299,7 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     o = options or (model.options if model else SpeedFitOptions())
     om = np.asarray(omega_meas_rad_s, dtype=float)
     if om.shape != (720,) or not np.all(np.isfinite(om)) or np.any(om <= 0):
-        raise ValueError("omega_meas_rad_s must be 720 finite positive samples (1 deg grid)")
+        raise SpeedFitError("omega_meas_rad_s must be 720 finite positive samples (1 deg grid)")
     n = cfg.engine.cylinders
     speed = cycle_mean_speed_rpm(om)
     op = replace(op, speed_rpm=speed)
@@ -316,29 +313,20 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     else:
         starts = [dict(ref, **s) for s in start]
         if len(starts) != n:
-            raise ValueError(f"start needs {n} per-cylinder dicts, got {len(starts)}")
+            raise SpeedFitError(f"start needs {n} per-cylinder dicts, got {len(starts)}")
     rb = {**DEFAULT_REL_BOUNDS, **o.rel_bounds}
-    names, x0, lo, hi = [], [], [], []
-    for k in range(n):
-        for p in PARAMS:
-            if o.share_cf and p == "cf_heat":
-                continue
-            names.append(f"{p}_{k + 1}")
-            x0.append(starts[k][p])
-            lo.append(ref[p] * (1 - rb[p]))
-            hi.append(ref[p] * (1 + rb[p]))
-    if o.share_cf:
-        names.append("cf_heat")
-        x0.append(float(np.mean([s["cf_heat"] for s in starts])))
-        lo.append(ref["cf_heat"] * (1 - rb["cf_heat"]))
-        hi.append(ref["cf_heat"] * (1 + rb["cf_heat"]))
+    layout = ParamLayout(n, o.share_cf)
+    names = layout.names
+    x0 = list(layout.to_vector([CombustionParams.from_dict(s) for s in starts]))
+    lo = list(layout.uniform({p: ref[p] * (1 - rb[p]) for p in PARAMS}))
+    hi = list(layout.uniform({p: ref[p] * (1 + rb[p]) for p in PARAMS}))
     n_comb = len(names)
     orders = tuple(int(q) for q in o.wheel_orders)
     phi = np.radians(np.arange(720.0))
     basis = np.empty((720, 2 * len(orders)))
     for i, q in enumerate(orders):
         if q < 1:
-            raise ValueError(f"wheel_orders must be revolution orders >= 1, got {q}")
+            raise SpeedFitError(f"wheel_orders must be revolution orders >= 1, got {q}")
         basis[:, 2 * i] = np.cos(q * phi)
         basis[:, 2 * i + 1] = np.sin(q * phi)
         amp = q * np.radians(o.wheel_max_deg)
@@ -367,8 +355,7 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
             return np.zeros(0)
         return np.array([torque_w * (float(load_torque_nm) - float(crank_res.load_torque_nm))])
 
-    def unpack(x):
-        return _unpack(x[:n_comb], n, o.share_cf)
+    unpack = layout.from_vector
 
     def factor(x):
         """The measured trace's relative wheel error at the fitted orders (1 without)."""
@@ -403,21 +390,18 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
             om_base = (om - r[:720] / np.where(sw > 0, sw, 1)) / fx
         col = sm.cylinder_pressure_closed if o.fast_jacobian else sm.cylinder_pressure_fd
         J = np.zeros((720 + (1 if torque_w else 0), x.size))
-        npk = 2 if o.share_cf else 3
         for j in range(n_comb, x.size):
             J[:720, j] = -sw * om_base * basis[:, j - n_comb]
         for j in range(n_comb):
             h = o.fd_rel_step * max(abs(x[j]), 1e-6)
             if x[j] + h > hi_arr[j]:
                 h = -h
-            if o.share_cf and j == x.size - 1:
-                pr2 = np.vstack([col(k, per[k][0], per[k][1], per[k][2] + h, base[k]) for k in range(n)])
+            k, name = layout.entry(j)
+            if k is None:  # the shared CF
+                pr2 = np.vstack([col(k, *replace(p, cf_heat=p.cf_heat + h), base[k]) for k, p in enumerate(per)])
             else:
-                k, q = divmod(j, npk)
-                p = list(per[k])
-                p[q] += h
                 pr2 = pr.copy()
-                pr2[k] = col(k, *p, base[k])
+                pr2[k] = col(k, *replace(per[k], **{name: getattr(per[k], name) + h}), base[k])
             c2 = sm.crank(pr2)
             J[:720, j] = -sw * (meas(c2.omega_rad_s) - om_base) * fx / h
             if torque_w:
@@ -442,17 +426,16 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     cyls = []
     for k in range(n):
         d = {"cylinder": k + 1}
-        for q, p in enumerate(PARAMS):
-            d[p] = per[k][q]
-            nm = "cf_heat" if (o.share_cf and p == "cf_heat") else f"{p}_{k + 1}"
-            d[f"{p}_stderr"] = float(stderr[names.index(nm)])
+        for p in PARAMS:
+            d[p] = getattr(per[k], p)
+            d[f"{p}_stderr"] = float(stderr[layout.index(k, p)])
         d["imep_pa"] = float(cyl_res[k].imep_net_pa)
         for f in (10, 50, 90):
             d[f"mfb{f}_deg_atdc"] = float(getattr(cyl_res[k], f"mfb{f}_deg_atdc"))
         d["burn_10_90_deg"] = d["mfb90_deg_atdc"] - d["mfb10_deg_atdc"]
         d["soc_deg_atdc"] = float(cyl_res[k].soc_deg_atdc)
         cyls.append(d)
-    _wheel_uncertainty(cfg, cyls, fr, names, n_comb, o, sw, meas(crank.omega_rad_s) * factor(fr.x), phi)
+    _wheel_uncertainty(cfg, cyls, fr, layout, o, sw, meas(crank.omega_rad_s) * factor(fr.x), phi)
     wheel_out = []
     for i, q in enumerate(orders):
         a, b = fr.x[n_comb + 2 * i], fr.x[n_comb + 2 * i + 1]
@@ -486,7 +469,7 @@ def _mfb50_gradient(cfg: EngineConfig, c: dict) -> np.ndarray:
                      (f(c["form_factor"], c["duration_deg"] + hd) - f(c["form_factor"], c["duration_deg"] - hd)) / (2 * hd)])
 
 
-def _wheel_uncertainty(cfg: EngineConfig, cyls: list[dict], fr: FitResult, names: list[str], n_comb: int,
+def _wheel_uncertainty(cfg: EngineConfig, cyls: list[dict], fr: FitResult, layout: ParamLayout,
                        o: SpeedFitOptions, sw: np.ndarray, om_fit: np.ndarray, phi: np.ndarray) -> None:
     """Standard errors of the combustion parameters and MFB50, in place in ``cyls``.
 
@@ -518,23 +501,18 @@ def _wheel_uncertainty(cfg: EngineConfig, cyls: list[dict], fr: FitResult, names
         A = -np.linalg.pinv(J) @ Jw
         cov_w = (A * np.square(sig)) @ A.T
     for c in cyls:
-        k = c["cylinder"]
-        idx = []
-        for p in ("form_factor", "duration_deg"):
-            nm = f"{p}_{k}"
-            idx.append(names.index(nm) if nm in names else None)
+        k = c["cylinder"] - 1
+        idx = [layout.index(k, p) for p in ("form_factor", "duration_deg")]
         g = _mfb50_gradient(cfg, c)
-        if cov is not None and None not in idx:
+        if cov is not None:
             sub = cov[np.ix_(idx, idx)]
             c["mfb50_deg_atdc_stderr_fit"] = float(np.sqrt(max(g @ sub @ g, 0.0)))
         if cov_w is not None:
-            for p in ("form_factor", "duration_deg", "cf_heat"):
-                nm = f"{p}_{k}" if f"{p}_{k}" in names else p
-                j = names.index(nm)
+            for p in PARAMS:
+                j = layout.index(k, p)
                 c[f"{p}_stderr_wheel"] = float(np.sqrt(max(cov_w[j, j], 0.0)))
-            if None not in idx:
-                subw = cov_w[np.ix_(idx, idx)]
-                c["mfb50_deg_atdc_stderr_wheel"] = float(np.sqrt(max(g @ subw @ g, 0.0)))
+            subw = cov_w[np.ix_(idx, idx)]
+            c["mfb50_deg_atdc_stderr_wheel"] = float(np.sqrt(max(g @ subw @ g, 0.0)))
         parts = [c.get("mfb50_deg_atdc_stderr_fit", 0.0), c.get("mfb50_deg_atdc_stderr_wheel", 0.0)]
         c["mfb50_deg_atdc_stderr"] = float(np.hypot(*parts))
         if uw:
