@@ -118,8 +118,8 @@ def check_args(args: argparse.Namespace) -> None:
     t = session_seconds(args)
     if not t <= MAX_SESSION_S:
         raise FlagError(f"the session is {t:.0f} s of engine time (--seconds x {len(speeds)} --speed-rpm value(s) "
-                         f"+ --motored-seconds + cranking and ramps); at most {MAX_SESSION_S:g} s keeps one bench "
-                         "run's memory bounded")
+                        f"+ --motored-seconds + cranking and ramps); at most {MAX_SESSION_S:g} s keeps one bench "
+                        "run's memory bounded")
     if args.out:
         check_output_file(args.out, "--out", overwrite=bool(getattr(args, "overwrite", False)))
 

@@ -803,7 +803,7 @@ class CycleModel:
             soc, dur, m = self._combustion_values(inp, geom, y0[S_XR])
             if inp.fired and soc + dur >= evo - 720.0:
                 raise comb.ModelInputError(f"combustion ends at {soc + dur:.1f} deg ATDC, after exhaust valve opening "
-                                 f"({evo - 720.0:.1f} deg): reduce duration or advance ignition")
+                                           f"({evo - 720.0:.1f} deg): reduce duration or advance ignition")
             par = self._params(inp, geom, tab, soc + 720.0, dur, m)
             # reference state for the Woschni/Chang combustion term: IVC
             v_ivc = volume_m3(ivc * DEG, par[P_R], par[P_L], par[P_VC], par[P_AP])
