@@ -1,5 +1,6 @@
-"""The assembled engine model's parameters: per-cylinder combustion parameters and the one
-layout of the flat vector the fits move.
+"""The assembled engine model (:class:`EngineModel`: the cylinders and the crank at one
+operating point) and its parameters: per-cylinder combustion parameters and the one layout
+of the flat vector the fits move.
 
 :class:`CombustionParams` is one cylinder's Wiebe form factor, combustion duration and
 heat-transfer factor. :class:`ParamLayout` is the only place that knows where they sit in a
@@ -18,10 +19,13 @@ from typing import Sequence
 
 import numpy as np
 
-from .engine.cylinder import CycleInputs
+from .dynamics.crank import CrankModel, simulate_crank
+from .engine.config import EngineConfig
+from .engine.cylinder import S_MU, S_TU, S_XR, CycleInputs, CycleModel, ModelOptions
 from .errors import MonitorError
 
 PARAMS = ("form_factor", "duration_deg", "cf_heat")
+_IVC_IDX = [S_MU, S_TU, S_XR]  # the IVC state components the periodic iteration carries
 
 
 class ParamLayoutError(MonitorError):
@@ -120,3 +124,134 @@ class ParamLayout:
         """The vector with the same value of each parameter in every cylinder (bounds)."""
         return np.array([values[p] for _ in range(self.n_cylinders) for p in self.per_cylinder]
                         + [values[p] for p in self.shared], dtype=float)
+
+
+class EngineModel:
+    """The forward model "cylinders + crank" at one operating point: omega(per-cylinder
+    :class:`CombustionParams`), with per-cylinder caches for structured Jacobians.
+
+    It owns one periodic :class:`CycleModel` per cylinder (and the variants the Jacobians
+    use: a looser periodic tolerance ``jacobian_tol_rel``, the closed part only, one cycle),
+    the :class:`CrankModel`, and the warm-start state: the latest periodic IVC state of
+    each cylinder and its first-order sensitivity to the parameters. The gas-property
+    tables are one set for all of them (``build_gas_tables`` caches them per fuel and
+    lambda). ``op``: the operating point (its speed is the crank's mean speed).
+    """
+
+    def __init__(self, cfg: EngineConfig, op: CycleInputs, *, tol_rel: float = 1e-8, jacobian_tol_rel: float = 1e-6,
+                 friction_model: str = "detailed", friction_scales: dict | None = None):
+        self.cfg = cfg
+        self.op = op
+        self.friction_model = friction_model
+        self.friction_scales = friction_scales
+        mo = ModelOptions(tol_rel=tol_rel)
+        n = cfg.engine.cylinders
+        self.models = [CycleModel(cfg, mo) for _ in range(n)]
+        self.jac_models = [CycleModel(cfg, replace(mo, tol_rel=jacobian_tol_rel)) for _ in range(n)]
+        self.closed_models = [CycleModel(cfg, replace(mo, closed_only=True)) for _ in range(n)]
+        self.sweep_models = [CycleModel(cfg, replace(mo, max_cycles=1)) for _ in range(n)]
+        self.crank_model = CrankModel.build(cfg)
+        self.n_cylinder_runs = 0
+        self.n_cycles = 0  # simulated cylinder cycles (a periodic run counts all of its cycles)
+        self._cache: dict[tuple, object] = {}
+        # per cylinder: the latest estimate of the periodic IVC state, (parameters, state)
+        self._state: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        # per cylinder: first-order sensitivity of the periodic IVC state (m_u, T_u, x_r)
+        # to (m, duration, CF), from the finite-difference runs of the Jacobians
+        self.ivc_sensitivity: dict[int, np.ndarray] = {}
+
+    def _inputs(self, m: float, d: float, cf: float) -> CycleInputs:
+        return replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf)
+
+    def _store(self, key, r) -> None:
+        if len(self._cache) > 64:
+            self._cache.clear()
+        self._cache[key] = r
+
+    def _predict(self, k: int, p: np.ndarray, p0: np.ndarray, y0: np.ndarray) -> np.ndarray:
+        """IVC state at parameters p from the state y0 at p0 and the first-order sensitivity
+        (y0 itself without a sensitivity or when the prediction leaves a sane range)."""
+        y = np.array(y0, dtype=float)
+        S = self.ivc_sensitivity.get(k)
+        if S is not None:
+            dy = S @ (p - p0)
+            ref = np.array([y[S_MU], y[S_TU], 1.0])
+            if np.all(np.abs(dy) < 0.05 * ref):
+                y[_IVC_IDX] += dy
+        return y
+
+    def _learn(self, k: int, p: np.ndarray, base, y_new: np.ndarray) -> None:
+        """Sensitivity column from a one-parameter finite-difference run started at ``base``."""
+        dp = p - np.array([base.form_factor, base.duration_deg, base.cf_heat])
+        nz = np.flatnonzero(dp)
+        if nz.size == 1:
+            S = self.ivc_sensitivity.setdefault(k, np.zeros((3, 3)))
+            S[:, nz[0]] = (y_new[_IVC_IDX] - base.ivc_state[_IVC_IDX]) / dp[nz[0]]
+
+    def cylinder(self, k: int, m: float, d: float, cf: float):
+        """Periodic (converged) cycle of cylinder k, cached by its parameters; the periodic
+        iteration starts from the cylinder's latest IVC state, moved by the sensitivity."""
+        key = (k, m, d, cf)
+        p = np.array([m, d, cf])
+        r = self._cache.get(key)
+        if r is None:
+            self.n_cylinder_runs += 1
+            st = self._state.get(k)
+            y = self._predict(k, p, *st) if st is not None else None
+            r = self.models[k].run(self._inputs(m, d, cf), ivc_state=y)
+            self.n_cycles += r.cycles
+            self._store(key, r)
+        self._state[k] = (p, r.ivc_state)
+        return r
+
+    def cylinder_sweep(self, k: int, m: float, d: float, cf: float):
+        """One cycle of cylinder k from its predicted IVC state (one sweep of the periodic
+        iteration): the trace errs by the error of the prediction (a fraction of a per
+        cent of the parameter effect for steps of a few per cent); exact (and cached as
+        the periodic result) when the start state already was periodic (``converged``)."""
+        key = (k, m, d, cf)
+        r = self._cache.get(key)
+        st = self._state.get(k)
+        if r is not None or st is None:
+            return self.cylinder(k, m, d, cf)
+        p = np.array([m, d, cf])
+        self.n_cylinder_runs += 1
+        self.n_cycles += 1
+        r = self.sweep_models[k].run(self._inputs(m, d, cf), ivc_state=self._predict(k, p, *st))
+        self._state[k] = (p, r.ivc_state)  # one map iteration further than the start state
+        if r.converged:
+            self._store(key, r)
+        return r
+
+    def omega_sweep(self, per_cyl: Sequence[CombustionParams]) -> np.ndarray:
+        """omega from one sweep per cylinder (see ``cylinder_sweep``)."""
+        return self.crank(np.vstack([self.cylinder_sweep(k, *p).pressure_pa for k, p in enumerate(per_cyl)])).omega_rad_s
+
+    def cylinder_pressure_closed(self, k: int, m: float, d: float, cf: float, base) -> np.ndarray:
+        """Pressure with the closed part re-run from ``base``'s IVC state, the rest from ``base``."""
+        self.n_cylinder_runs += 1
+        self.n_cycles += 1
+        r = self.closed_models[k].run(self._inputs(m, d, cf), ivc_state=base.ivc_state)
+        return np.where(np.isfinite(r.pressure_pa), r.pressure_pa, base.pressure_pa)
+
+    def cylinder_pressure_fd(self, k: int, m: float, d: float, cf: float, base) -> np.ndarray:
+        """Periodic pressure for a finite-difference point, started from ``base``'s IVC state
+        moved by the sensitivity (then usually periodic within the tolerance after one cycle)."""
+        self.n_cylinder_runs += 1
+        p = np.array([m, d, cf])
+        p0 = np.array([base.form_factor, base.duration_deg, base.cf_heat])
+        r = self.jac_models[k].run(self._inputs(m, d, cf), ivc_state=self._predict(k, p, p0, base.ivc_state))
+        self.n_cycles += r.cycles
+        if r.converged:
+            self._learn(k, p, base, r.ivc_state)
+        return r.pressure_pa
+
+    def omega(self, per_cyl: Sequence[CombustionParams], *, return_all: bool = False):
+        res = [self.cylinder(k, *p) for k, p in enumerate(per_cyl)]
+        pr = np.vstack([r.pressure_pa for r in res])
+        return self.crank(pr, res) if return_all else self.crank(pr, res).omega_rad_s
+
+    def crank(self, pressures: np.ndarray, res=None):
+        return simulate_crank(self.crank_model, pressures, self.op.speed_rpm, friction_model=self.friction_model,
+                              friction_scales=self.friction_scales)
+

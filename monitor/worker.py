@@ -61,7 +61,7 @@ import numpy as np
 from .engine.config import EngineConfig
 from .engine.cylinder import CycleInputs
 from .errors import MonitorError
-from .model import CombustionParams, ParamLayout
+from .model import CombustionParams, EngineModel, ParamLayout
 from .results import BlockResult, CylinderResult
 from .signal.types import OperatingPoint
 
@@ -287,12 +287,11 @@ def fired_reference_ripple(cfg: EngineConfig, op: OperatingPoint | None, speed_r
     predicts: what the chain removes before it learns the wheel while firing (the engine's
     low even orders are then left out of the estimate, ``analysis.FIRED_UNLEARNED_ORDERS``)."""
     from .identify.pressure import fired_start_values
-    from .identify.speed import SpeedModel
 
     c = cfg.replace(engine={"compression_ratio": float(compression_ratio)})
     inputs = replace(inputs_for(op, fired=True), speed_rpm=float(speed_rpm))
     m0, d0 = fired_start_values(c, inputs)
-    sim = SpeedModel(c, inputs).omega([CombustionParams(m0, d0)] * c.engine.cylinders)
+    sim = EngineModel(c, inputs).omega([CombustionParams(m0, d0)] * c.engine.cylinders)
     return sim / sim.mean() - 1.0
 
 
@@ -430,7 +429,7 @@ class _Reference:
     mfb50_grad: np.ndarray
     residual_rms: float
     block_index: int
-    model: object = None     # the SpeedModel the pressures come from (refinement runs)
+    model: EngineModel | None = None  # the model the pressures come from (refinement runs)
     ivc_states: list = field(default_factory=list)
     steps: int = 0
 
@@ -573,11 +572,11 @@ class Identifier:
 
     def _full_fit(self, item: WorkItem, cfg_id: EngineConfig, inputs: CycleInputs, speed: float,
                   start: list[dict] | None) -> BlockResult:
-        from .identify.speed import SpeedModel, fit_speed
+        from .identify.speed import fit_speed
 
         t0 = time.perf_counter()
         fo = self._fit_options()
-        model = SpeedModel(cfg_id, replace(inputs, speed_rpm=speed), fo)
+        model = fo.engine_model(cfg_id, replace(inputs, speed_rpm=speed))
         meas = self._measurement(cfg_id, item.smoothing_lambda)
         jac = None
         w = self._warm_jac
@@ -660,9 +659,7 @@ class Identifier:
 
     def _rebase(self, ref: _Reference, speed: float) -> None:
         """Re-run the reference cylinders at a new mean speed (the Jacobian is kept)."""
-        from .identify.speed import SpeedModel
-
-        model = SpeedModel(ref.cfg_id, replace(ref.inputs, speed_rpm=speed), self._fit_options())
+        model = self._fit_options().engine_model(ref.cfg_id, replace(ref.inputs, speed_rpm=speed))
         n = ref.cfg_id.engine.cylinders
         base = [model.cylinder(k, *p) for k, p in enumerate(ParamLayout(n).from_vector(ref.x))]
         ref.pressures = np.vstack([b.pressure_pa for b in base])

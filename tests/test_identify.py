@@ -135,13 +135,14 @@ def test_speed_warm_start_lands_on_the_cold_optimum(engine):
     of the standard errors, with fewer model runs, and its final trace is the full
     periodic model (a new model started from scratch gives the same omega)."""
     from monitor.identify.cranking import cycle_mean_speed_rpm
-    from monitor.identify.speed import SpeedModel, fit_speed
+    from monitor.identify.speed import fit_speed
+    from monitor.model import EngineModel
     from monitor.model import PARAMS
 
     op = CycleInputs(speed_rpm=3000.0, ignition_deg_btdc=35.0)
     truth = ex.truth_parameters(engine.engine.cylinders)
-    om = SpeedModel(engine, op).omega(truth) + np.random.default_rng(3).normal(0.0, 2e-3, 720)
-    sm = SpeedModel(engine, replace(op, speed_rpm=cycle_mean_speed_rpm(om)))
+    om = EngineModel(engine, op).omega(truth) + np.random.default_rng(3).normal(0.0, 2e-3, 720)
+    sm = EngineModel(engine, replace(op, speed_rpm=cycle_mean_speed_rpm(om)))
     start = [dict(zip(PARAMS, (ex.NOMINAL[p] * f for p, f in zip(PARAMS, ex.START_FACTORS))))] * len(truth)
     cold = fit_speed(engine, om, op, start=start, reference=ex.NOMINAL, model=sm)
     warm0 = [{p: c[p] * (1.05 if q % 2 == 0 else 0.95) for q, p in enumerate(PARAMS)} for c in cold.cylinders]
@@ -152,5 +153,5 @@ def test_speed_warm_start_lands_on_the_cold_optimum(engine):
             assert abs(cw[p] - cc[p]) < 0.1 * cc[f"{p}_stderr"], (p, cw[p], cc[p], cc[f"{p}_stderr"])
             assert abs(cw[f"{p}_stderr"] / cc[f"{p}_stderr"] - 1) < 0.05
     assert warm.fit.model_evaluations < 0.5 * cold.fit.model_evaluations
-    fresh = SpeedModel(engine, sm.op).omega([tuple(c[p] for p in PARAMS) for c in warm.cylinders])
+    fresh = EngineModel(engine, sm.op).omega([tuple(c[p] for p in PARAMS) for c in warm.cylinders])
     assert np.max(np.abs(fresh - warm.omega_sim_rad_s)) < 1e-6

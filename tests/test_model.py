@@ -103,3 +103,19 @@ def test_the_vector_layout_is_defined_once():
     # the scan finds what it is written for
     assert _PER_CYLINDER_INDEXING.search("per = [(x[3 * k], x[3 * k + 1]) for k in range(n)]")
     assert _PER_CYLINDER_INDEXING.search("Params(float(np.mean(x[0::2])))")
+
+
+def test_no_module_writes_the_cycle_models_private_tables():
+    """The gas-property tables are one set per process (``build_gas_tables`` caches them):
+    the models of an :class:`EngineModel` share them without anyone assigning ``_tables``."""
+    hits = [f"{p.relative_to(ROOT)}:{i}" for pkg in ("monitor", "replay") for p in sorted((ROOT / pkg).rglob("*.py"))
+            for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+            if re.search(r"\._tables\s*=", line)]
+    assert hits == []
+    from monitor.engine.config import load_engine
+    from monitor.engine.cylinder import CycleInputs
+    from monitor.model import EngineModel
+
+    em = EngineModel(load_engine(), CycleInputs(speed_rpm=2000.0))
+    models = em.models + em.jac_models + em.closed_models + em.sweep_models
+    assert len({id(m.tables(1.0)) for m in models}) == 1

@@ -97,11 +97,11 @@ def replayed(session, tmp_path_factory):
 def fired_jacobian(engine, session):
     """d meas(omega)/dx at the truth (the engine with the true CR), 12 columns."""
     from monitor.identify.measurement import MeasurementOperator
-    from monitor.identify.speed import SpeedModel
+    from monitor.model import EngineModel
 
     ph = session.phases[1]
     cfg = engine.replace(engine={"compression_ratio": session.compression_ratio_true})
-    sm = SpeedModel(cfg, CycleInputs(speed_rpm=ph.speed_rpm, ignition_deg_btdc=35.0))
+    sm = EngineModel(cfg, CycleInputs(speed_rpm=ph.speed_rpm, ignition_deg_btdc=35.0))
     meas = MeasurementOperator(cfg, 150.0)
     x = np.array(ph.truth, dtype=float)
     om0 = meas(sm.omega([tuple(r) for r in x]))
@@ -211,7 +211,7 @@ def test_reuse_steps_agree_with_a_full_fit(replayed, fired_jacobian):
     from dataclasses import replace
 
     from monitor.identify.measurement import MeasurementOperator
-    from monitor.identify.speed import SpeedModel
+    from monitor.model import EngineModel
     from monitor.worker import cycle_mean_speed_rpm, inputs_for
 
     items = [it for it in replayed["items"] if it.mode == "fired"]
@@ -259,7 +259,7 @@ def test_reuse_steps_agree_with_a_full_fit(replayed, fired_jacobian):
     for a, b in zip(refined.cylinders, full.cylinders):
         assert abs(a.imep_pa - b.imep_pa) < 1e-4 * abs(b.imep_pa)
         assert abs(a.mfb50_deg_atdc - b.mfb50_deg_atdc) < 0.01
-    sm = SpeedModel(cfg_id, replace(inputs_for(second.op, True), speed_rpm=cycle_mean_speed_rpm(second.omega_rad_s)))
+    sm = EngineModel(cfg_id, replace(inputs_for(second.op, True), speed_rpm=cycle_mean_speed_rpm(second.omega_rad_s)))
     meas = MeasurementOperator(cfg_id, second.smoothing_lambda)
     exact = np.sqrt(np.mean((second.omega_rad_s - meas(sm.omega([tuple(xr[3 * k:3 * k + 3]) for k in range(4)]))) ** 2))
     assert refined.residual_rms_rad_s == pytest.approx(exact, rel=1e-3)

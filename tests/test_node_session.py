@@ -3,7 +3,7 @@
 
 A session is a sequence of phases (cranking at ~250 rpm with the compression ratio as the
 truth, fired at a speed with per-cylinder Wiebe m, duration and CF_alpha_w as the truth),
-each a periodic model crank speed (``SpeedModel`` / ``CrankingModel`` of the engine with the
+each a periodic model crank speed (``EngineModel`` / ``CrankingModel`` of the engine with the
 *true* compression ratio) turned into edges by the edge synthesiser (80 MHz timer, timing
 jitter, counters and timer continuing across phases), written to an MCAP recording with
 ``/engine/config`` (declared engine), one ``/bench/operating_point`` per phase, the edges,
@@ -78,7 +78,7 @@ def make_session(cfg: EngineConfig, phases: list[Phase], *, compression_ratio_tr
     ``wheel``: :class:`~monitor.bench.edges.WheelErrors` of the crank wheel (default none).
     """
     from monitor.identify.cranking import CrankingModel
-    from monitor.identify.speed import SpeedModel
+    from monitor.model import EngineModel
 
     cr = float(compression_ratio_true if compression_ratio_true is not None else cfg.engine.compression_ratio)
     cfg_true = cfg.replace(engine={"compression_ratio": cr})
@@ -98,7 +98,7 @@ def make_session(cfg: EngineConfig, phases: list[Phase], *, compression_ratio_tr
             if ph.mode == "fired":
                 if ph.truth is None:
                     ph.truth = fired_truth(cfg_true, ph.speed_rpm)
-                om = SpeedModel(cfg_true, CycleInputs(speed_rpm=ph.speed_rpm, ignition_deg_btdc=35.0)).omega(ph.truth)
+                om = EngineModel(cfg_true, CycleInputs(speed_rpm=ph.speed_rpm, ignition_deg_btdc=35.0)).omega(ph.truth)
             else:
                 om = CrankingModel(cfg_true, CycleInputs(speed_rpm=ph.speed_rpm, fired=False)).omega(
                     [cr] * cfg.engine.cylinders)

@@ -48,9 +48,7 @@ class CrankingModel:
         self.cfg = cfg
         self.op = replace(op, fired=False, cf_heat=cf_heat)
         mo = ModelOptions(tol_rel=1e-8)
-        self.models = [CycleModel(cfg, mo) for _ in range(cfg.engine.cylinders)]
-        for m in self.models[1:]:
-            m._tables = self.models[0]._tables
+        self.models = [CycleModel(cfg, mo) for _ in range(cfg.engine.cylinders)]  # one set of tables: cached
         self.crank_model = CrankModel.build(cfg)
         self.friction_scales = friction_scales
         self.runs = 0

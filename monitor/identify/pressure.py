@@ -397,7 +397,11 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
             box, sc = (v - w, v + w), 1.0
         else:  # relative, inside what the cycle model accepts
             box, sc = (max(v * (1 - w), _EXTRA_LIMITS[f][0]), min(v * (1 + w), _EXTRA_LIMITS[f][1])), v
-        names.append(f); x0.append(v); lo.append(box[0]); hi.append(box[1]); scale.append(sc)
+        names.append(f)
+        x0.append(v)
+        lo.append(box[0])
+        hi.append(box[1])
+        scale.append(sc)
     x0 = np.array(x0)
     n_model = [0]
 

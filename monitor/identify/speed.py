@@ -21,11 +21,10 @@ from typing import Sequence
 
 import numpy as np
 
-from ..dynamics.crank import CrankModel, simulate_crank
 from ..engine.config import EngineConfig
-from ..engine.cylinder import S_MU, S_TU, S_XR, CycleInputs, CycleModel, ModelOptions
+from ..engine.cylinder import CycleInputs
 from ..errors import MonitorError
-from ..model import PARAMS, CombustionParams, ParamLayout
+from ..model import PARAMS, CombustionParams, EngineModel, ParamLayout
 from .cranking import cycle_mean_speed_rpm
 from .lm import FitResult, fit
 from .pressure import fired_start_values
@@ -54,7 +53,6 @@ def smoothed_trace_dof(smoothing_lambda: float) -> float:
 # where the foreign bench burns in 61: measured, MFB50 3.3-3.8 deg late on its bound), so the
 # duration gets the same +-40 % (foreign bench, identify: MFB50 within +-3 deg instead of +1..+5)
 DEFAULT_REL_BOUNDS = {"form_factor": 0.4, "duration_deg": 0.4, "cf_heat": 0.4}
-_IVC_IDX = [S_MU, S_TU, S_XR]  # the IVC state components the periodic iteration carries
 
 
 @dataclass(frozen=True)
@@ -99,6 +97,15 @@ class SpeedFitOptions:
     unlearned_wheel_orders: tuple[int, ...] = ()
     wheel_order_sigma_deg: float = 0.0074
 
+    def engine_model(self, cfg: EngineConfig, op: CycleInputs) -> EngineModel:
+        """The forward model these options fit with."""
+        return EngineModel(cfg, op, tol_rel=self.model_tol_rel, jacobian_tol_rel=self.jacobian_model_tol_rel,
+                           friction_model=self.friction_model, friction_scales=self.friction_scales)
+
+
+# the name monitor.batch and monitor.evaluate.experiments (owned elsewhere) still import; goes with them
+SpeedModel = EngineModel
+
 
 @dataclass
 class SpeedFit:
@@ -132,147 +139,10 @@ def combustion_weights(cfg: EngineConfig, emphasis: float = 4.0) -> np.ndarray:
     return w
 
 
-class SpeedModel:
-    """The forward model omega(X) with per-cylinder caching for structured Jacobians."""
-
-    def __init__(self, cfg: EngineConfig, op: CycleInputs, options: SpeedFitOptions | None = None,
-                 model_options: ModelOptions | None = None):
-        self.cfg = cfg
-        self.op = op
-        self.options = options or SpeedFitOptions()
-        mo = model_options or ModelOptions(tol_rel=self.options.model_tol_rel)
-        first = CycleModel(cfg, mo)
-        self.models = [first]
-        for _ in range(cfg.engine.cylinders - 1):
-            m = CycleModel(cfg, mo)
-            m._tables = first._tables  # one set of property tables
-            self.models.append(m)
-        self.jac_models = []
-        for _ in range(cfg.engine.cylinders):
-            c = CycleModel(cfg, replace(mo, tol_rel=self.options.jacobian_model_tol_rel))
-            c._tables = first._tables
-            self.jac_models.append(c)
-        self.closed_models = []
-        for _ in range(cfg.engine.cylinders):
-            c = CycleModel(cfg, replace(mo, closed_only=True))
-            c._tables = first._tables
-            self.closed_models.append(c)
-        self.sweep_models = []
-        for _ in range(cfg.engine.cylinders):
-            c = CycleModel(cfg, replace(mo, max_cycles=1))
-            c._tables = first._tables
-            self.sweep_models.append(c)
-        self.crank_model = CrankModel.build(cfg)
-        self.n_cylinder_runs = 0
-        self.n_cycles = 0  # simulated cylinder cycles (a periodic run counts all of its cycles)
-        self._cache: dict[tuple, object] = {}
-        # per cylinder: the latest estimate of the periodic IVC state, (parameters, state)
-        self._state: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        # per cylinder: first-order sensitivity of the periodic IVC state (m_u, T_u, x_r)
-        # to (m, duration, CF), from the finite-difference runs of the Jacobians
-        self.ivc_sensitivity: dict[int, np.ndarray] = {}
-
-    def _inputs(self, m: float, d: float, cf: float) -> CycleInputs:
-        return replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf)
-
-    def _store(self, key, r) -> None:
-        if len(self._cache) > 64:
-            self._cache.clear()
-        self._cache[key] = r
-
-    def _predict(self, k: int, p: np.ndarray, p0: np.ndarray, y0: np.ndarray) -> np.ndarray:
-        """IVC state at parameters p from the state y0 at p0 and the first-order sensitivity
-        (y0 itself without a sensitivity or when the prediction leaves a sane range)."""
-        y = np.array(y0, dtype=float)
-        S = self.ivc_sensitivity.get(k)
-        if S is not None:
-            dy = S @ (p - p0)
-            ref = np.array([y[S_MU], y[S_TU], 1.0])
-            if np.all(np.abs(dy) < 0.05 * ref):
-                y[_IVC_IDX] += dy
-        return y
-
-    def _learn(self, k: int, p: np.ndarray, base, y_new: np.ndarray) -> None:
-        """Sensitivity column from a one-parameter finite-difference run started at ``base``."""
-        dp = p - np.array([base.form_factor, base.duration_deg, base.cf_heat])
-        nz = np.flatnonzero(dp)
-        if nz.size == 1:
-            S = self.ivc_sensitivity.setdefault(k, np.zeros((3, 3)))
-            S[:, nz[0]] = (y_new[_IVC_IDX] - base.ivc_state[_IVC_IDX]) / dp[nz[0]]
-
-    def cylinder(self, k: int, m: float, d: float, cf: float):
-        """Periodic (converged) cycle of cylinder k, cached by its parameters; the periodic
-        iteration starts from the cylinder's latest IVC state, moved by the sensitivity."""
-        key = (k, m, d, cf)
-        p = np.array([m, d, cf])
-        r = self._cache.get(key)
-        if r is None:
-            self.n_cylinder_runs += 1
-            st = self._state.get(k)
-            y = self._predict(k, p, *st) if st is not None else None
-            r = self.models[k].run(self._inputs(m, d, cf), ivc_state=y)
-            self.n_cycles += r.cycles
-            self._store(key, r)
-        self._state[k] = (p, r.ivc_state)
-        return r
-
-    def cylinder_sweep(self, k: int, m: float, d: float, cf: float):
-        """One cycle of cylinder k from its predicted IVC state (one sweep of the periodic
-        iteration): the trace errs by the error of the prediction (a fraction of a per
-        cent of the parameter effect for steps of a few per cent); exact (and cached as
-        the periodic result) when the start state already was periodic (``converged``)."""
-        key = (k, m, d, cf)
-        r = self._cache.get(key)
-        st = self._state.get(k)
-        if r is not None or st is None:
-            return self.cylinder(k, m, d, cf)
-        p = np.array([m, d, cf])
-        self.n_cylinder_runs += 1
-        self.n_cycles += 1
-        r = self.sweep_models[k].run(self._inputs(m, d, cf), ivc_state=self._predict(k, p, *st))
-        self._state[k] = (p, r.ivc_state)  # one map iteration further than the start state
-        if r.converged:
-            self._store(key, r)
-        return r
-
-    def omega_sweep(self, per_cyl: Sequence[tuple[float, float, float]]) -> np.ndarray:
-        """omega from one sweep per cylinder (see ``cylinder_sweep``)."""
-        return self.crank(np.vstack([self.cylinder_sweep(k, *p).pressure_pa for k, p in enumerate(per_cyl)])).omega_rad_s
-
-    def cylinder_pressure_closed(self, k: int, m: float, d: float, cf: float, base) -> np.ndarray:
-        """Pressure with the closed part re-run from ``base``'s IVC state, the rest from ``base``."""
-        self.n_cylinder_runs += 1
-        self.n_cycles += 1
-        r = self.closed_models[k].run(self._inputs(m, d, cf), ivc_state=base.ivc_state)
-        return np.where(np.isfinite(r.pressure_pa), r.pressure_pa, base.pressure_pa)
-
-    def cylinder_pressure_fd(self, k: int, m: float, d: float, cf: float, base) -> np.ndarray:
-        """Periodic pressure for a finite-difference point, started from ``base``'s IVC state
-        moved by the sensitivity (then usually periodic within the tolerance after one cycle)."""
-        self.n_cylinder_runs += 1
-        p = np.array([m, d, cf])
-        p0 = np.array([base.form_factor, base.duration_deg, base.cf_heat])
-        r = self.jac_models[k].run(self._inputs(m, d, cf), ivc_state=self._predict(k, p, p0, base.ivc_state))
-        self.n_cycles += r.cycles
-        if r.converged:
-            self._learn(k, p, base, r.ivc_state)
-        return r.pressure_pa
-
-    def omega(self, per_cyl: Sequence[tuple[float, float, float]], *, return_all: bool = False):
-        res = [self.cylinder(k, *p) for k, p in enumerate(per_cyl)]
-        pr = np.vstack([r.pressure_pa for r in res])
-        return self.crank(pr, res) if return_all else self.crank(pr, res).omega_rad_s
-
-    def crank(self, pressures: np.ndarray, res=None):
-        o = self.options
-        return simulate_crank(self.crank_model, pressures, self.op.speed_rpm, friction_model=o.friction_model,
-                              friction_scales=o.friction_scales)
-
-
 def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, *,
               start: Sequence[dict] | dict | None = None, reference: dict | None = None,
               options: SpeedFitOptions | None = None, weights: np.ndarray | None = None,
-              model: SpeedModel | None = None, measurement=None,
+              model: EngineModel | None = None, measurement=None,
               jacobian: np.ndarray | None = None, load_torque_nm: float | None = None,
               noise_rad_s: float | None = None) -> SpeedFit:
     """Fit per-cylinder m, duration and CF_alpha_w to a measured averaged cycle omega(phi).
@@ -296,14 +166,14 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     compared in its periodic steady state either way.
     """
     t0 = time.perf_counter()
-    o = options or (model.options if model else SpeedFitOptions())
+    o = options or SpeedFitOptions()
     om = np.asarray(omega_meas_rad_s, dtype=float)
     if om.shape != (720,) or not np.all(np.isfinite(om)) or np.any(om <= 0):
         raise SpeedFitError("omega_meas_rad_s must be 720 finite positive samples (1 deg grid)")
     n = cfg.engine.cylinders
     speed = cycle_mean_speed_rpm(om)
     op = replace(op, speed_rpm=speed)
-    sm = model if model is not None and model.op == op else SpeedModel(cfg, op, o)
+    sm = model if model is not None and model.op == op else o.engine_model(cfg, op)
     m0, d0 = fired_start_values(cfg, replace(op, form_factor=None, duration_deg=None))
     ref = {"form_factor": m0, "duration_deg": d0, "cf_heat": 1.0, **(reference or {})}
     if start is None:
@@ -521,7 +391,7 @@ def _wheel_uncertainty(cfg: EngineConfig, cyls: list[dict], fr: FitResult, layou
 
 
 def _fit_warm(residual_sweep, residual, jac_sweep, x0, lo, hi, names, jacobian, o: SpeedFitOptions, count,
-              sm: SpeedModel, unpack, x_scale=None) -> FitResult:
+              sm: EngineModel, unpack, x_scale=None) -> FitResult:
     """Warm start from a previous Jacobian. First LM with Broyden updates on one-sweep
     residuals (the periodic IVC iteration advances with the parameters: one cycle per
     cylinder and step from the predicted IVC state, instead of a converged periodic run
