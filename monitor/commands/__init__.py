@@ -62,7 +62,7 @@ def check_output_file(path: str | os.PathLike, flag: str, *, overwrite: bool | N
                       overwrite_flag: str = "--overwrite") -> None:
     """Before any work: ``path`` can be written (its directory exists, a file may be created
     there). ``overwrite`` not None: an existing file is refused unless it is True. Raises
-    ValueError naming ``flag`` (and ``overwrite_flag``)."""
+    :class:`FlagError` naming ``flag`` (and ``overwrite_flag``)."""
     p = os.fspath(path)
     if not p:
         raise FlagError(f"{flag}: empty path")

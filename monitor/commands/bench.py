@@ -105,7 +105,7 @@ def session_seconds(args: argparse.Namespace) -> float:
 
 
 def check_args(args: argparse.Namespace) -> None:
-    """The checks that need several flags; ValueError naming them."""
+    """The checks that need several flags; FlagError naming them."""
     if not args.out and not args.can_interface:
         raise FlagError("give --out FILE.mcap (recording) or --can-interface/--can-channel (live publication)")
     if args.can_interface and not args.can_channel:
