@@ -28,6 +28,12 @@ PARAMS = ("form_factor", "duration_deg", "cf_heat")
 _IVC_IDX = [S_MU, S_TU, S_XR]  # the IVC state components the periodic iteration carries
 
 
+def cycle_mean_speed_rpm(omega_rad_s: np.ndarray) -> float:
+    """Mean speed of a 720-point (1 deg) cycle: 720 deg over the cycle time integral of dphi / omega."""
+    om = np.asarray(omega_rad_s, dtype=float)
+    return float(720.0 / np.sum(1.0 / om) * 30.0 / np.pi)
+
+
 class ParamLayoutError(MonitorError):
     """A parameter vector or list that does not fit its layout."""
 

@@ -61,7 +61,7 @@ import numpy as np
 from .engine.config import EngineConfig
 from .engine.cylinder import CycleInputs
 from .errors import MonitorError
-from .model import CombustionParams, EngineModel, ParamLayout
+from .model import CombustionParams, EngineModel, ParamLayout, cycle_mean_speed_rpm
 from .results import BlockResult, CylinderResult
 from .signal.types import OperatingPoint
 
@@ -260,12 +260,6 @@ def inputs_for(op: OperatingPoint | None, fired: bool) -> CycleInputs:
     """Cycle inputs of an operating point (unknown fields: the model defaults)."""
     inp = inputs_from_op(op if op is not None else OperatingPoint(mode="fired"))
     return replace(inp, fired=fired)
-
-
-def cycle_mean_speed_rpm(omega_rad_s: np.ndarray) -> float:
-    """720 deg over the cycle time (the same expression ``fit_speed`` uses)."""
-    om = np.asarray(omega_rad_s, dtype=float)
-    return float(720.0 / np.sum(1.0 / om) * 30.0 / np.pi)
 
 
 def wheel_reference_ripple(cfg: EngineConfig, op: OperatingPoint | None, speed_rpm: float,
@@ -911,4 +905,4 @@ class Worker:
 
 
 __all__ = ["IdentifyOptions", "WorkItem", "Identifier", "SessionMemory", "Worker", "WorkerKilled", "WorkerError",
-           "failed_result", "inputs_for", "cycle_mean_speed_rpm", "wheel_reference_ripple", "STRATEGIES"]
+           "failed_result", "inputs_for", "wheel_reference_ripple", "STRATEGIES"]

@@ -134,7 +134,7 @@ def test_speed_warm_start_lands_on_the_cold_optimum(engine):
     and a fresh Jacobian) from 5 % off lands on the cold fit's optimum to a small fraction
     of the standard errors, with fewer model runs, and its final trace is the full
     periodic model (a new model started from scratch gives the same omega)."""
-    from monitor.identify.cranking import cycle_mean_speed_rpm
+    from monitor.model import cycle_mean_speed_rpm
     from monitor.identify.speed import fit_speed
     from monitor.model import EngineModel
     from monitor.model import PARAMS

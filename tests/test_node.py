@@ -212,7 +212,8 @@ def test_reuse_steps_agree_with_a_full_fit(replayed, fired_jacobian):
 
     from monitor.identify.measurement import MeasurementOperator
     from monitor.model import EngineModel
-    from monitor.worker import cycle_mean_speed_rpm, inputs_for
+    from monitor.model import cycle_mean_speed_rpm
+    from monitor.worker import inputs_for
 
     items = [it for it in replayed["items"] if it.mode == "fired"]
     first, second = items[0], items[1]

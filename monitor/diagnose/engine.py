@@ -42,15 +42,16 @@ from typing import Callable
 import numpy as np
 
 from ..analysis import block_average, cycle_misfire_events, drift_free_mean
-from ..engine.combustion import bonatesta_form_factor, burn_angle_deg, lindstrom_duration_deg
+from ..engine.combustion import burn_angle_deg
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
 from ..engine.geometry import Geometry, volume_array
-from ..identify.cranking import cycle_mean_speed_rpm, fit_compression_ratio
+from ..identify.cranking import fit_compression_ratio
 from ..identify.lm import fit
 from ..identify.measurement import MeasurementOperator
+from ..identify.pressure import fired_start_values
 from ..identify.speed import smoothed_trace_dof, torque_sigma_nm
-from ..model import ParamLayout
+from ..model import ParamLayout, cycle_mean_speed_rpm
 from ..signal.smoothing import periodic_smoothing_spline
 from ..worker import inputs_from_op
 from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, apply_torsion, runout_amplitude,
@@ -227,15 +228,12 @@ class Diagnoser:
     def __init__(self, data: DiagnosisInput, wheel_mode: str = "chain"):
         self.d = data
         self.model = DiagModel(data.cfg, data.op, data.smoothing_lambda)
-        cfg, op = data.cfg, data.op
-        geom = Geometry.from_config(cfg)
-        m0 = bonatesta_form_factor(geom.mean_piston_speed_m_s(op.speed_rpm), max(op.ignition_deg_btdc, 0.0), 0.05,
-                                   cfg.model.bonatesta_residual_coeff)
+        # the correlations' start values at the engine's nominal compression ratio
+        start = replace(data.op, form_factor=None, duration_deg=None, compression_ratio=None)
         try:
-            d0 = lindstrom_duration_deg(op.speed_rpm, m0, op.lambda_)
-        except ValueError:
-            d0 = 60.0
-        self.ref = (m0, d0)
+            self.ref = fired_start_values(data.cfg, start)
+        except ValueError:  # outside Lindstrom's range
+            self.ref = fired_start_values(data.cfg, replace(start, duration_deg=60.0))
         self.sigma = data.sigma
         self.sigma_t = torque_sigma_nm(data.load_torque_nm)
         # the motored phase's measured drive torque, for whichever motored model the wheel mode

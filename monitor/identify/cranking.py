@@ -18,6 +18,7 @@ import numpy as np
 from ..dynamics.crank import CrankModel, simulate_crank
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
+from ..model import cycle_mean_speed_rpm
 from .lm import FitResult, fit
 
 
@@ -35,11 +36,6 @@ class CrankingFit:
                 "compression_ratio_per_cylinder": self.compression_ratio_per_cylinder,
                 "stderr": self.stderr, "residual_rms_rad_s": self.residual_rms_rad_s,
                 "iterations": self.fit.iterations, "wall_time_s": self.fit.wall_time_s}
-
-
-def cycle_mean_speed_rpm(omega_rad_s: np.ndarray) -> float:
-    """720 deg over the cycle time integral of dphi / omega (1-deg samples)."""
-    return float(720.0 / np.sum(1.0 / np.asarray(omega_rad_s)) * 30.0 / np.pi)
 
 
 class CrankingModel:

@@ -24,8 +24,7 @@ import numpy as np
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
 from ..errors import MonitorError
-from ..model import PARAMS, CombustionParams, EngineModel, ParamLayout
-from .cranking import cycle_mean_speed_rpm
+from ..model import PARAMS, CombustionParams, EngineModel, ParamLayout, cycle_mean_speed_rpm
 from .lm import FitResult, fit
 from .pressure import fired_start_values
 TORQUE_SIGMA_REL = 0.0025  # dynamometer torque: a class-0.1 torque flange with margin
