@@ -46,6 +46,7 @@ from ..engine.combustion import burn_angle_deg
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
 from ..engine.geometry import Geometry, volume_array
+from ..errors import MonitorError
 from ..identify.cranking import fit_compression_ratio
 from ..identify.lm import fit
 from ..identify.measurement import MeasurementOperator
@@ -199,6 +200,10 @@ class DiagnosisInput:
         return _half_noise(self.trace_a, self.trace_b)
 
 
+class DiagnosisError(MonitorError):
+    """A recording or setting the diagnosis cannot use."""
+
+
 WIEBE = ("form_factor", "duration_deg")  # the Wiebe parameters every variant fits
 
 
@@ -250,7 +255,7 @@ class Diagnoser:
         self.df = smoothed_trace_dof(data.smoothing_lambda)
         self.trace_w = math.sqrt(self.df / 720.0)
         if wheel_mode not in ("chain", "joint"):
-            raise ValueError(f"wheel_mode must be 'chain' or 'joint', got {wheel_mode!r}")
+            raise DiagnosisError(f"wheel_mode must be 'chain' or 'joint', got {wheel_mode!r}")
         self.wheel_mode = wheel_mode
         if wheel_mode == "chain":
             # the orders the learned wheel left uncorrected are free in every fit (variable
@@ -1004,7 +1009,7 @@ def diagnosis_input(cfg: EngineConfig, fired_segment, cranking_segment=None, mot
     cycle-resolved traces, the motored and cranking phases where given."""
     blocks = fired_segment.blocks
     if len(blocks) < 2:
-        raise ValueError("diagnosis needs at least two averaged blocks of the fired phase (held-out check)")
+        raise DiagnosisError("diagnosis needs at least two averaged blocks of the fired phase (held-out check)")
     a, b, all_, lam = _halves(blocks)
     speed = cycle_mean_speed_rpm(all_)
     op = op or inputs_from_op(fired_segment.op, speed)

@@ -18,8 +18,13 @@ import numpy as np
 from ..dynamics.crank import CrankModel, simulate_crank
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
+from ..errors import MonitorError
 from ..model import cycle_mean_speed_rpm
 from .lm import FitResult, fit
+
+
+class CrankingFitError(MonitorError):
+    """A cranking or motored trace the compression-ratio fit cannot use."""
 
 
 @dataclass
@@ -68,7 +73,7 @@ def fit_compression_ratio(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: C
     its standard error (``lm.fit(stderr_tol=...)``; None: the usual ftol/xtol rules only)."""
     om = np.asarray(omega_meas_rad_s, dtype=float)
     if om.shape != (720,) or not np.all(np.isfinite(om)) or np.any(om <= 0):
-        raise ValueError("omega_meas_rad_s must be 720 finite positive samples (1 deg grid)")
+        raise CrankingFitError("omega_meas_rad_s must be 720 finite positive samples (1 deg grid)")
     op = replace(op, speed_rpm=cycle_mean_speed_rpm(om))
     model = CrankingModel(cfg, op, cf_heat, friction_scales)
     n = cfg.engine.cylinders

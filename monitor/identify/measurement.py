@@ -19,12 +19,17 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..engine.config import EngineConfig
+from ..errors import MonitorError
 from ..signal.resample import cubic_speed
 from ..signal.smoothing import penalty_eigenvalues
 from ..signal.sync import WheelLayout
 from ..signal.wheel import trusted_edges
 
 DEG = np.pi / 180.0
+
+
+class MeasurementError(MonitorError):
+    """A wheel description the measurement operator cannot use."""
 
 
 class MeasurementOperator:
@@ -52,8 +57,8 @@ class MeasurementOperator:
     def _edge_errors(self, tooth_error_deg: np.ndarray) -> np.ndarray:
         err = np.asarray(tooth_error_deg, dtype=float)
         if err.shape != (self._n_teeth,):
-            raise ValueError(f"tooth_error_deg must have one value per tooth ({self._n_teeth}), "
-                             f"got shape {err.shape}")
+            raise MeasurementError(f"tooth_error_deg must have one value per tooth ({self._n_teeth}), "
+                                   f"got shape {err.shape}")
         return err[self._edge_tooth]
 
     # staged form shared with other measurements (e.g. the real engine's interval means):

@@ -33,6 +33,7 @@ from ..engine.combustion import bonatesta_form_factor, lindstrom_duration_deg
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
 from ..engine.geometry import Geometry, volume_array
+from ..errors import MonitorError
 from .lm import FitResult, fit
 
 
@@ -47,9 +48,9 @@ class PressureTrace:
         a = np.asarray(self.angle_atdc_deg, dtype=float)
         p = np.asarray(self.pressure_pa, dtype=float)
         if a.shape != p.shape or a.ndim != 1 or a.size < 20:
-            raise ValueError("pressure trace needs matching 1-D angle and pressure arrays (>= 20 points)")
+            raise PressureFitError("pressure trace needs matching 1-D angle and pressure arrays (>= 20 points)")
         if not np.all(np.isfinite(p)):
-            raise ValueError("pressure trace contains non-finite values")
+            raise PressureFitError("pressure trace contains non-finite values")
         object.__setattr__(self, "angle_atdc_deg", a)
         object.__setattr__(self, "pressure_pa", p)
 
@@ -130,8 +131,12 @@ class PressureFit:
                 "active_bounds": dict(self.fit.active_bounds), "offset_start": dict(self.offset_start)}
 
 
-class CalibrationError(ValueError):
+class CalibrationError(MonitorError):
     """Input a calibration cannot use (what and why)."""
+
+
+class PressureFitError(MonitorError):
+    """A pressure trace or fit setting the pressure fit cannot use."""
 
 
 def check_trace(angle_atdc_deg, pressure_v) -> tuple[np.ndarray, np.ndarray]:
@@ -259,8 +264,8 @@ def polytropic_peg(cfg: EngineConfig, trace: PressureTrace, *, tdc_shift_deg: fl
     w0 = max(float(window_deg[0]), ivc + 10.0)
     w1 = float(window_deg[1]) if soc_deg_atdc is None else min(float(window_deg[1]), float(soc_deg_atdc) - 5.0)
     if not w1 - w0 >= 10.0:
-        raise ValueError(f"no compression window for polytropic pegging: {w0:.1f}..{w1:.1f} deg ATDC "
-                         f"(IVC {ivc:.1f}, start of combustion {soc_deg_atdc})")
+        raise PressureFitError(f"no compression window for polytropic pegging: {w0:.1f}..{w1:.1f} deg ATDC "
+                               f"(IVC {ivc:.1f}, start of combustion {soc_deg_atdc})")
     a = np.mod(trace.angle_atdc_deg, 720.0)
     a = np.where(a >= 360.0, a - 720.0, a)
     order = np.argsort(a, kind="stable")
@@ -353,9 +358,9 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
     """
     bad = [f for f in free if f not in EXTRA_PRESSURE_PARAMS]
     if bad:
-        raise ValueError(f"fit_pressure cannot free {bad}; choose from {sorted(EXTRA_PRESSURE_PARAMS)}")
+        raise PressureFitError(f"fit_pressure cannot free {bad}; choose from {sorted(EXTRA_PRESSURE_PARAMS)}")
     if offset_start not in ("zero", "median", "polytropic"):
-        raise ValueError(f"offset_start must be 'zero', 'median' or 'polytropic', got {offset_start!r}")
+        raise PressureFitError(f"offset_start must be 'zero', 'median' or 'polytropic', got {offset_start!r}")
     model = CycleModel(cfg, options or ModelOptions(tol_rel=1e-7))
     m0, d0 = fired_start_values(cfg, inputs)
     start = dict(start or {})
@@ -381,7 +386,7 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
           start.get("offset_pa", off0)]
     rb = {"form_factor": 0.4, "duration_deg": 0.1, "cf_heat": 0.4, **(rel_bounds or {})}
     if not offset_box_pa > 0:
-        raise ValueError(f"offset_box_pa must be > 0, got {offset_box_pa!r}")
+        raise PressureFitError(f"offset_box_pa must be > 0, got {offset_box_pa!r}")
     ob = float(offset_box_pa)
     start_info |= {"start_pa": float(x0[3]), "box_pa": [float(x0[3] - ob), float(x0[3] + ob)]}
     lo = [x0[0] * (1 - rb["form_factor"]), x0[1] * (1 - rb["duration_deg"]), x0[2] * (1 - rb["cf_heat"]), x0[3] - ob]
@@ -424,8 +429,8 @@ def fit_pressure(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInputs, *
         return soc + x[1] - (evo - 0.5)
 
     if late_by(x0) > 0:
-        raise ValueError(f"start values put the end of combustion {late_by(x0) + 0.5:.1f} deg after exhaust "
-                         f"valve opening ({evo} deg ATDC): shorten the duration or advance the start")
+        raise PressureFitError(f"start values put the end of combustion {late_by(x0) + 0.5:.1f} deg after exhaust "
+                               f"valve opening ({evo} deg ATDC): shorten the duration or advance the start")
 
     def residual(x):
         v = late_by(x)
