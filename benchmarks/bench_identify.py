@@ -16,14 +16,14 @@ def run(quick: bool = False) -> dict:
 
     from monitor.engine.config import load_engine
     from monitor.engine.cylinder import CycleInputs
-    from monitor.identify.cranking import cycle_mean_speed_rpm
     from monitor.evaluate.experiments import NOMINAL, START_FACTORS, truth_parameters
-    from monitor.identify.speed import PARAMS, SpeedFitOptions, SpeedModel, fit_speed
+    from monitor.identify.speed import SpeedFitOptions, fit_speed
+    from monitor.model import PARAMS, EngineModel, cycle_mean_speed_rpm
 
     cfg = load_engine()
     op = CycleInputs(speed_rpm=3000.0, ignition_deg_btdc=35.0)
     truth = truth_parameters(4)
-    om = SpeedModel(cfg, op).omega(truth)
+    om = EngineModel(cfg, op).omega(truth)
     start = [dict(zip(PARAMS, (NOMINAL[p] * f for p, f in zip(PARAMS, START_FACTORS))))] * 4
     out = {}
     # warm-up compile
@@ -43,7 +43,7 @@ def run(quick: bool = False) -> dict:
     warm = [{p: c[p] * (1.05 if q % 2 == 0 else 0.95) for q, p in enumerate(PARAMS)}
             for c in [dict(zip(PARAMS, t)) for t in truth]]
     op_fit = replace(op, speed_rpm=cycle_mean_speed_rpm(om))
-    sm = SpeedModel(cfg, op_fit)
+    sm = EngineModel(cfg, op_fit)
     prev = fit_speed(cfg, om, op, start=start, reference=NOMINAL, model=sm)  # the previous block's fit
     t0 = time.perf_counter()
     f = fit_speed(cfg, om, op, start=warm, reference=NOMINAL, model=sm)
@@ -53,13 +53,13 @@ def run(quick: bool = False) -> dict:
     variants = {
         "warm_lm": (sm, SpeedFitOptions(), "start 5 % off, Jacobian of the previous fit: one-sweep residuals with "
                     "predicted IVC states, then the full periodic model and a fresh Jacobian"),
-        "warm_lm_fresh_model": (None, SpeedFitOptions(), "as warm_lm with a new SpeedModel (no IVC states or "
+        "warm_lm_fresh_model": (None, SpeedFitOptions(), "as warm_lm with a new EngineModel (no IVC states or "
                                 "sensitivities from the previous fit)"),
         "warm_lm_previous_method": (sm, SpeedFitOptions(warm_sweeps=False, warm_stop_stderr=None),
                                     "the method before: Broyden updates on full periodic residuals"),
     }
     for name, (model, opts, note) in variants.items():
-        m = model if model is not None else SpeedModel(cfg, op_fit)
+        m = model if model is not None else EngineModel(cfg, op_fit)
         c0 = m.n_cycles
         t0 = time.perf_counter()
         f = fit_speed(cfg, om, op, start=warm, reference=NOMINAL, model=m, options=opts, jacobian=prev.fit.jacobian)
@@ -67,7 +67,7 @@ def run(quick: bool = False) -> dict:
                      "cylinder_cycles": m.n_cycles - c0, "iterations": f.fit.iterations, "nfev": f.fit.nfev,
                      "njev": f.fit.njev, "max_abs_error_rel": err(f), "message": f.fit.message, "note": note}
     # naive: scipy least_squares with its default finite differences over the whole engine model
-    sm2 = SpeedModel(cfg, op)
+    sm2 = EngineModel(cfg, op)
     x0 = np.array([s[p] for s in start for p in PARAMS])
     lo = np.array([NOMINAL[p] * (1 - r) for _ in range(4) for p, r in zip(PARAMS, (0.4, 0.1, 0.4))])
     hi = np.array([NOMINAL[p] * (1 + r) for _ in range(4) for p, r in zip(PARAMS, (0.4, 0.1, 0.4))])

@@ -91,7 +91,7 @@ def analyse(name: str, data: Path = DATA) -> dict:
     from monitor.engine.cylinder import CycleInputs, CycleModel, ModelOptions
     from monitor.identify.measurement import MeasurementOperator
     from monitor.identify.pressure import PressureTrace, fit_pressure, model_pressure_at
-    from monitor.identify.speed import SpeedFitOptions, SpeedModel, fit_speed
+    from monitor.identify.speed import SpeedFitOptions, fit_speed
     from monitor.signal.chain import SignalOptions
     from monitor.signal.sync import WheelLayout
     from monitor.worker import inputs_from_op
@@ -145,7 +145,7 @@ def analyse(name: str, data: Path = DATA) -> dict:
     out["fits"] = {}
     for label, c in (("default", cfg), ("stated", stated)):
         op_m = replace(op, speed_rpm=float(np.mean(om) * 30.0 / math.pi))
-        r = SpeedModel(c, op_m, SpeedFitOptions()).omega(truth, return_all=True)
+        r = SpeedFitOptions().engine_model(c, op_m).omega(truth, return_all=True)
         sim = MeasurementOperator(c, lam)(r.omega_rad_s)
         out["truth_parameters"][label] = {
             "residual_rms_rad_s": float(np.sqrt(np.mean((om - sim) ** 2))),
