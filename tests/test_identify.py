@@ -155,3 +155,22 @@ def test_speed_warm_start_lands_on_the_cold_optimum(engine):
     assert warm.fit.model_evaluations < 0.5 * cold.fit.model_evaluations
     fresh = EngineModel(engine, sm.op).omega([tuple(c[p] for p in PARAMS) for c in warm.cylinders])
     assert np.max(np.abs(fresh - warm.omega_sim_rad_s)) < 1e-6
+
+
+def test_shared_cf_with_fitted_wheel_orders(engine):
+    """Shared CF and wheel orders together: the shared CF's Jacobian column is the CF of every
+    cylinder (it is the last combustion entry, not the vector's last; an IndexError before
+    the layout had one owner)."""
+    from monitor.identify.pressure import fired_start_values
+    from monitor.identify.speed import SpeedFitOptions, fit_speed
+    from monitor.model import CombustionParams, EngineModel
+
+    op = CycleInputs(speed_rpm=3000.0, ignition_deg_btdc=35.0)
+    m0, d0 = fired_start_values(engine, op)
+    om = EngineModel(engine, op).omega([CombustionParams(m0, d0, 1.1)] * engine.engine.cylinders)
+    f = fit_speed(engine, om, op, options=SpeedFitOptions(share_cf=True, wheel_orders=(1,), max_nfev=3))
+    names = f.fit.names
+    assert names[-3:] == ["cf_heat", "wheel_cos_1", "wheel_sin_1"]
+    J = np.asarray(f.fit.jacobian)
+    assert np.all(np.isfinite(J)) and np.abs(J[:, names.index("cf_heat")]).max() > 0
+    assert len({c["cf_heat"] for c in f.cylinders}) == 1
