@@ -569,7 +569,7 @@ def test_wheel_is_learned_online_in_the_motored_phase(engine):
         blocks = []
         node = Node(engine, sink=sink, identifier_factory=lambda *a: SlowIdentifier(delay_s=0.0),
                     options=NodeOptions(overflow="wait", learn_wheel=learn),
-                    hooks=NodeHooks(on_block=lambda b, it: blocks.append((it.mode, b))))
+                    hooks=NodeHooks(on_block=lambda b, it, blocks=blocks: blocks.append((it.mode, b))))
         summary = node.run(s.events)
         out[learn] = (summary, blocks, sink, node)
     summary, blocks, sink, node = out[True]

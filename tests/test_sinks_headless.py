@@ -16,11 +16,11 @@ import pytest
 
 pq = pytest.importorskip("pyarrow.parquet", reason="the headless log writes Parquet at close (pip install pyarrow)")
 
-from monitor.sinks import (HeadlessLog, HeadlessLogError, LogReadError, block_from_json, read_blocks, read_events,
+from monitor.sinks import (HeadlessLog, HeadlessLogError, LogReadError, block_from_json, read_blocks, read_events,  # noqa: E402 - after the importorskip
                            read_rows, read_speed_trace, scan_jsonl)
-from monitor.sinks import headless as hl
-from monitor.sinks.demo import synthetic_block, synthetic_speed_trace
-from monitor.sinks.summary import SUMMARY_PARAMETERS, format_summary, summarize_rows
+from monitor.sinks import headless as hl  # noqa: E402 - after the importorskip
+from monitor.sinks.demo import synthetic_block, synthetic_speed_trace  # noqa: E402 - after the importorskip
+from monitor.sinks.summary import SUMMARY_PARAMETERS, format_summary, summarize_rows  # noqa: E402 - after the importorskip
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 

@@ -9,11 +9,12 @@ from ..results import BlockResult, DiagnosisResult
 from ..signal.chain import AveragedCycle, SignalOptions
 from ..signal.types import OperatingPoint
 from ..worker import IdentifyOptions, WorkItem
+from ..errors import MonitorError
 
 OVERFLOW_POLICIES = ("merge", "wait")
 
 
-class NodeError(ValueError):
+class NodeError(MonitorError):
     """Bad node settings, or the node used out of order."""
 
 

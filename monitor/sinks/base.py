@@ -25,6 +25,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from monitor.results import DIAGNOSIS_STATUSES, BlockResult, DiagnosisResult
+from monitor.errors import MonitorError
 
 #: Block states a worker may report (see ``BlockResult.status``).
 BLOCK_STATUSES = ("ok", "failed", "skipped", "merged")
@@ -42,7 +43,7 @@ EVENT_LEVELS = {
 }
 
 
-class SinkError(ValueError):
+class SinkError(MonitorError):
     """A sink was given something it cannot log, or used out of order."""
 
 
@@ -245,7 +246,7 @@ class Sink(ABC):
             self._check_open("log_diagnosis")
             self._do_log_diagnosis(result)
 
-    def _do_log_diagnosis(self, result: DiagnosisResult) -> None:
+    def _do_log_diagnosis(self, result: DiagnosisResult) -> None:  # noqa: B027 - optional hook, not abstract
         """Default: sinks that do not know diagnoses ignore them."""
 
     # hooks ----------------------------------------------------------------

@@ -55,6 +55,7 @@ import numpy as np
 from monitor.results import BlockResult, CylinderResult, DiagnosisResult
 from monitor.sinks.base import Sink, SinkError
 from monitor.sinks.summary import format_summary, summarize_rows
+from monitor.errors import MonitorError
 
 ROWS_FILE = "blocks.jsonl"
 FULL_FILE = "blocks_full.jsonl"
@@ -77,7 +78,7 @@ class HeadlessLogError(SinkError):
     """The log directory cannot be used as asked (exists, not a directory, no pyarrow)."""
 
 
-class LogReadError(ValueError):
+class LogReadError(MonitorError):
     """A log file is damaged somewhere other than a torn last line."""
 
 
