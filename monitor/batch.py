@@ -344,7 +344,7 @@ def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0,
                         ignition_deg_btdc: float = 35.0, lambda_: float = 1.0, cylinders: int | None = None,
                         n_cycles: float = 22.0, jitter_s: float = 5e-9, seed: int = 1,
                         parameters: Sequence[tuple[float, float, float]] | None = None, cfg=None) -> dict:
-    """Write a fired recording whose crank speed is the project's own model (``SpeedModel``) at
+    """Write a fired recording whose crank speed is the project's own model (``EngineModel``) at
     this operating point, measured as edges of the 80 MHz timer with ``jitter_s`` noise.
 
     ``cylinders``: use a 1..4-cylinder variant of the engine (first cylinders, their TDCs) to make
@@ -362,7 +362,7 @@ def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0,
     from monitor.engine.config import load_engine
     from monitor.engine.cylinder import CycleInputs
     from monitor.identify.pressure import fired_start_values
-    from monitor.identify.speed import SpeedModel
+    from monitor.model import EngineModel
     from monitor.signal.types import OperatingPoint
     from replay.mcap_io import RecordingWriter
 
@@ -378,7 +378,7 @@ def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0,
     if parameters is None:
         m0, d0 = fired_start_values(cfg, op)
         parameters = [(m0, d0, 1.0)] * cfg.engine.cylinders
-    crank = SpeedModel(cfg, op).omega(list(parameters), return_all=True)
+    crank = EngineModel(cfg, op).omega(list(parameters), return_all=True)
     omega = np.asarray(crank.omega_rad_s)
     if isinstance(load_torque_nm, str):
         if load_torque_nm != "model":

@@ -21,6 +21,7 @@ import sys
 import threading
 
 from .commands import interrupt_exit_code, interrupt_name
+from .errors import MonitorError
 
 COMMANDS: dict[str, str] = {
     "simulate": "Simulate one operating point: cylinder pressure, IMEP, crank speed.",
@@ -127,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         print(f"monitor {args.command}: interrupted ({interrupt_name(exc)})", file=sys.stderr)
         return interrupt_exit_code(exc)
-    except (ValueError, OSError) as exc:  # bad input: a clear message, no traceback
+    except (MonitorError, OSError) as exc:  # bad input: a clear message; anything else is a bug: its traceback
         print(f"monitor {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
 

@@ -841,6 +841,9 @@ class RecordingReader:
     def __init__(self, path: str | os.PathLike, *, include_truth: bool = True, can_batch_edges: int = 256,
                  can_batch_span_ns: int | None = 100_000_000):
         self.path = Path(path)
+        if self.path.is_dir():
+            raise RecordingError(f"{self.path}: a folder, not a recording file (name an .mcap file; "
+                                 "`monitor batch` takes folders)")
         self.include_truth = include_truth
         self.can_batch_edges = can_batch_edges
         self.can_batch_span_ns = can_batch_span_ns

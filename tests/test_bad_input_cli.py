@@ -360,3 +360,16 @@ def test_messages_name_the_flag(capsys, argv, words):
     rc = main([rec if a == "REC" else a for a in argv])
     err = capsys.readouterr().err
     assert rc == 2 and words in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("command", [["identify"], ["diagnose"], ["replay", "--headless", "--log", "LOG"]])
+def test_a_folder_as_recording_says_so(tmp_path, capsys, command):
+    """A folder where a recording belongs: exit 2 and a sentence (was ``[Errno 21] Is a directory``)."""
+    from monitor.cli import main
+
+    folder = tmp_path / "recs"
+    folder.mkdir()
+    args = [command[0], str(folder)] + [a.replace("LOG", str(tmp_path / "log")) for a in command[1:]]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "a folder, not a recording file" in err and "Errno" not in err

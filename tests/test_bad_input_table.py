@@ -265,7 +265,7 @@ def _cases() -> list[Case]:
 
     g = "damaged recording file (replay --headless --log)"
     for label, b, e in (("truncated at 50 %", _truncate(0.5), 0), ("4 KB zeroed at 600 kB", _zero(600_000), 0),
-                        ("100 random bytes flipped", _flip(100), 1), ("empty file", _bytes(b""), 1),
+                        ("100 random bytes flipped", _flip(100), 0), ("empty file", _bytes(b""), 1),
                         ("summary and footer zeroed", _zero(-4096), 0)):
         add(g, label, _replay(b), e, fast=label == "empty file")
 
@@ -330,7 +330,7 @@ def _cases() -> list[Case]:
     add(g, "/engine/config wheel.missing = 0 (no gap)", _identify(_raw(lambda: [
         ("/engine/config", _cfg_dict(wheel={"missing": 0}), 0)] + edges())), 2)
     add(g, "/engine/config sensor.timer_bits = 64", _identify(_raw(lambda: [
-        ("/engine/config", _cfg_dict(sensor={"timer_bits": 64}), 0)] + edges())), 2)
+        ("/engine/config", _cfg_dict(sensor={"timer_bits": 64}), 0)] + edges())), 0)
     add(g, "/engine/config a JSON list", _identify(_raw(lambda: [("/engine/config", [1, 2], 0)] + edges())), 0)
     add(g, "/engine/config not JSON", _identify(_raw(lambda: [("/engine/config", b"{not json", 0)] + edges())), 0)
     add(g, "/engine/config after the first edges", _identify(_raw(lambda: edges()[:5] + [

@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..errors import MonitorError
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs, CycleModel, CycleResult, ModelOptions
 from ..engine.geometry import Geometry
@@ -74,7 +75,7 @@ class CycleWindow:
                 "imep_pa": self.imep_net_pa}
 
 
-class CycleInputError(ValueError):
+class CycleInputError(MonitorError):
     """The cycle model cannot run a cylinder cycle of the session (which one, and why)."""
 
 
@@ -144,7 +145,7 @@ class CylinderCycles:
         }
         for k, v in self.spread.items():
             if np.any(v <= 0.05):
-                raise ValueError(f"spread_{k}: the drawn per-cylinder factors {np.round(v, 3).tolist()} include "
+                raise CycleInputError(f"spread_{k}: the drawn per-cylinder factors {np.round(v, 3).tolist()} include "
                                  "values <= 0.05; use a smaller spread")
         self._windows: dict[tuple[int, int], CycleWindow] = {}
         self._varied_cycles = any(e.get(n, 0.0) for n in ("cov_form_factor", "cov_duration", "soc_jitter_deg",
@@ -303,4 +304,4 @@ def crank_angle_ok(cfg: EngineConfig) -> None:
     """The bench needs firing TDCs in [0, 720)."""
     for k, a in enumerate(cfg.engine.firing_tdc_deg):
         if not (0.0 <= a < 720.0 and math.isfinite(a)):
-            raise ValueError(f"engine.firing_tdc_deg[{k}] = {a}: the bench needs angles in [0, 720)")
+            raise CycleInputError(f"engine.firing_tdc_deg[{k}] = {a}: the bench needs angles in [0, 720)")

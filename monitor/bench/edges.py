@@ -42,6 +42,7 @@ from typing import Callable
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
+from ..errors import MonitorError
 from ..engine.config import EngineConfig
 from ..signal.sync import CYCLE_DEG, WheelLayout, cam_level
 from ..signal.types import EdgeBatch
@@ -49,7 +50,7 @@ from ..signal.types import EdgeBatch
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 
 
-class SynthesisError(ValueError):
+class SynthesisError(MonitorError):
     """Invalid synthesiser input (non-positive speed, overlapping teeth, bad shapes)."""
 
 

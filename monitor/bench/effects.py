@@ -67,10 +67,12 @@ import re
 from dataclasses import dataclass
 from typing import Iterable, Mapping
 
+from ..errors import MonitorError
+
 FRICTION_GROUPS = ("ring", "skirt", "bearing", "valvetrain", "aux")
 
 
-class BenchEffectError(ValueError):
+class BenchEffectError(MonitorError):
     """An unknown effect name or a value outside what the effect accepts."""
 
 

@@ -19,10 +19,12 @@ import math
 
 import numpy as np
 
+from ..errors import MonitorError
+
 DEG = math.pi / 180.0
 
 
-class MotionError(ValueError):
+class MotionError(MonitorError):
     """Angles outside a motion stretch, or nodes that are not a forward motion."""
 
 

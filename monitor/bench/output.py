@@ -20,6 +20,7 @@ import time
 from typing import Callable, Iterable
 
 from ..engine.config import EngineConfig
+from ..errors import MonitorError
 from ..signal.types import EdgeBatch, OperatingPoint, PressureCycle
 
 
@@ -71,7 +72,7 @@ def publish_can(bus, events: Iterable, *, time_scale: float | None = 1.0, timeou
     from ..acquisition.can_source import EdgeSender
 
     if time_scale is not None and not time_scale > 0:
-        raise ValueError(f"time_scale must be > 0 or None, got {time_scale!r}")
+        raise MonitorError(f"time_scale must be > 0 or None, got {time_scale!r}")
     sender = EdgeSender(bus, timeout_s=timeout_s)
     t0 = None
     for ev in events:

@@ -69,12 +69,13 @@ Jitter and lost edges share the edge generator.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from ..errors import MonitorError
 from ..dynamics.crank import simulate_crank
 from ..dynamics.friction import FrictionParams, friction_torques
 from ..dynamics.inertia import InertiaParams, total_inertia
@@ -82,7 +83,7 @@ from ..dynamics.torque import DEFAULT_CRANKCASE_PRESSURE_PA, gas_torque_per_cyli
 from ..engine.config import EngineConfig
 from ..engine.cylinder import ModelOptions
 from ..signal.sync import WheelLayout
-from ..signal.types import EdgeBatch, OperatingPoint, PressureCycle
+from ..signal.types import OperatingPoint, PressureCycle
 from .cylinders import CylinderCycles, crank_angle_ok
 from .edges import WheelErrors, synthesize_edges
 from .effects import FRICTION_GROUPS, Effects
@@ -98,7 +99,7 @@ KI_REL = 0.1
 PRESSURE_WINDOW_START_DEG = -360.0
 
 
-class BenchError(ValueError):
+class BenchError(MonitorError):
     """The bench cannot run this session (what and why in the message)."""
 
 

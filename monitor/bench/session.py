@@ -14,10 +14,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..errors import MonitorError
+
 MODES = ("fired", "motored", "cranking")
 
 
-class SessionError(ValueError):
+class SessionError(MonitorError):
     """A session or phase the bench cannot run (what and why in the message)."""
 
 

@@ -232,6 +232,9 @@ def run(args: argparse.Namespace) -> int:
     from monitor.node import Node
     from replay.player import Player
 
+    if os.path.isdir(args.recording):
+        raise FlagError(f"{args.recording}: a folder, not a recording file (name an .mcap file; "
+                        "`monitor batch` takes folders)")
     if not os.path.isfile(args.recording):
         raise FileNotFoundError(f"no such recording: {args.recording}")
     overflow = args.overflow or ("merge" if args.realtime else "wait")

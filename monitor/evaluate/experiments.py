@@ -26,7 +26,8 @@ from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
 from ..identify.cranking import CrankingModel, fit_compression_ratio
 from ..identify.measurement import MeasurementOperator
-from ..identify.speed import PARAMS, SpeedFitOptions, SpeedModel, fit_speed
+from ..identify.speed import SpeedFitOptions, fit_speed
+from ..model import PARAMS, EngineModel
 from ..signal.errors import SignalError
 
 NOMINAL = {"form_factor": 4.03, "duration_deg": 63.4, "cf_heat": 1.0}
@@ -88,7 +89,7 @@ def _compare(name, truth, fit, truth_imep, noise, t0, extra) -> ExperimentResult
 
 
 def _fired_truth(cfg_true: EngineConfig, op: CycleInputs, truth):
-    sm = SpeedModel(cfg_true, op)
+    sm = EngineModel(cfg_true, op)
     crank = sm.omega(truth, return_all=True)
     imeps = [sm.cylinder(k, *p).imep_net_pa for k, p in enumerate(truth)]
     return crank.omega_rad_s, imeps

@@ -102,9 +102,6 @@ class SpeedFitOptions:
                            friction_model=self.friction_model, friction_scales=self.friction_scales)
 
 
-# the name monitor.batch and monitor.evaluate.experiments (owned elsewhere) still import; goes with them
-SpeedModel = EngineModel
-
 
 @dataclass
 class SpeedFit:
