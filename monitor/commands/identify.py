@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 
@@ -59,7 +60,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"wheel       {res.wheel}")
     for f in res.fired:
         op = f["operating_point"]
-        print(f"\nfired at {op.get('speed_rpm', float('nan')):.0f} rpm, intake {op.get('intake_pressure_pa', float('nan')):.0f} Pa")
+        p_im = op.get("intake_pressure_pa")
+        intake = f"intake {p_im:.0f} Pa" if p_im is not None and math.isfinite(p_im) else \
+            "intake pressure not recorded (the model's default used)"
+        print(f"\nfired at {op.get('speed_rpm', float('nan')):.0f} rpm, {intake}")
         if "misfires" in f:
             mf = f["misfires"]
             print(f"  misfires: {mf['cycles_excluded']} cycles in {mf['blocks']} blocks (per cylinder "
