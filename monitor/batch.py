@@ -52,7 +52,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-from .errors import MonitorError
+from .errors import MonitorError, import_extra
 
 __all__ = [
     "BatchError", "BatchInputError", "BatchOptions", "BatchReport", "BatchWorkerPlugin", "COLUMNS",
@@ -768,6 +768,7 @@ class BatchReport:
 
 
 def _local_cluster(n_workers: int, numba_cache_dir: str | None):
+    import_extra("distributed", "batch", "monitor batch on a Dask cluster")
     import dask
     from distributed import LocalCluster
 
@@ -865,6 +866,7 @@ def run_batch(recordings: Iterable[str | os.PathLike], out_dir: str | os.PathLik
                 finish(p, ident, diag)
         elif todo:
             t_setup = time.perf_counter()
+            import_extra("distributed", "batch", "monitor batch on a Dask cluster")
             from distributed import Client, as_completed
 
             if mode == "client":

@@ -10,3 +10,33 @@ from __future__ import annotations
 
 class MonitorError(ValueError):
     """An error the user's input caused; its message says what is wrong and what to do."""
+
+
+class MissingExtraError(MonitorError):
+    """An optional dependency a command needs is not installed."""
+
+
+def import_extra(module: str, extra: str, what: str):
+    """Import an optional dependency, or say which extra of the package installs it.
+
+    Parameters
+    ----------
+    module : str
+        The module to import (``"can"``, ``"distributed"``, ...).
+    extra : str
+        The extra of ``crank-monitor`` that installs it (``"live"``, ``"viewer"``, ``"batch"``).
+    what : str
+        What needs it, for the message (``"monitor live"``).
+
+    Returns
+    -------
+    module
+        The imported module.
+    """
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise MissingExtraError(f"{what} needs the Python package '{module}', which is not installed: "
+                                f"pip install 'crank-monitor[{extra}]'") from exc

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from monitor.errors import import_extra
 from monitor.acquisition.events import AcquisitionError, Problem
 from monitor.acquisition.frames import (
     CRANK_EDGE_DLC,
@@ -68,7 +69,7 @@ class SourceStats:
 
 def open_bus(interface: str, channel: object, bitrate: int | None = None, **kwargs):
     """``can.Bus(interface=..., channel=..., bitrate=...)`` with a clear error when it fails."""
-    import can
+    can = import_extra("can", "live", "a CAN bus")
 
     kw = dict(kwargs)
     if bitrate is not None:

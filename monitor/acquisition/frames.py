@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from monitor.errors import import_extra
 from monitor.acquisition.events import AcquisitionError
 from monitor.signal.types import EdgeBatch
 
@@ -57,7 +58,7 @@ class CrankEdgeFrame(NamedTuple):
 @functools.lru_cache(maxsize=1)
 def load_dbc():
     """The shipped DBC database (cantools ``Database``) holding the ``CrankEdge`` message."""
-    import cantools
+    cantools = import_extra("cantools", "live", "the CAN frame codec")
 
     text = resources.files("monitor.acquisition").joinpath(DBC_FILE).read_text("utf-8")
     return cantools.database.load_string(text, database_format="dbc")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import errno
 
+from monitor.errors import import_extra
 from monitor.acquisition.can_source import CRANK_EDGE_FILTERS, CanEdgeSource, CanSourceError
 
 
@@ -46,7 +47,7 @@ def open_socketcan(channel: str = "vcan0", *, crank_edge_only: bool = True, rece
                    fd: bool = False, ignore_rx_error_frames: bool = False, **kwargs):
     """Open a SocketCAN bus; ``crank_edge_only`` installs a kernel filter for CrankEdge frames
     (error frames still arrive unless ``ignore_rx_error_frames``)."""
-    import can
+    can = import_extra("can", "live", "a CAN bus")
 
     if crank_edge_only and "can_filters" not in kwargs:
         kwargs["can_filters"] = CRANK_EDGE_FILTERS

@@ -73,7 +73,8 @@ def _import_rerun():
     try:
         import rerun as rr
     except ImportError as e:
-        raise RerunUnavailableError("the rerun sink needs rerun-sdk (pip install rerun-sdk==0.41.*)") from e
+        raise RerunUnavailableError("the rerun sink (--viewer, --save, --connect) needs rerun-sdk, which is not "
+                                    "installed: pip install 'crank-monitor[viewer]'") from e
     return rr
 
 

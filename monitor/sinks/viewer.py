@@ -56,7 +56,7 @@ def rerun_cli_path() -> pathlib.Path:
     try:
         import rerun_cli
     except ImportError as e:
-        raise RerunUnavailableError("rerun-sdk is not installed (pip install rerun-sdk==0.41.*)") from e
+        raise RerunUnavailableError("rerun-sdk is not installed: pip install 'crank-monitor[viewer]'") from e
     p = pathlib.Path(rerun_cli.__file__).parent / "rerun"
     if not p.is_file() or not os.access(p, os.X_OK):
         raise RerunUnavailableError(f"rerun CLI binary missing or not executable at {p}")
