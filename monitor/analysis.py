@@ -622,6 +622,11 @@ _CHAIN_DAMAGE = ("lost_edges", "lost_events", "duplicates", "conflicts", "stale"
                  "sync_losses", "bad_cycles", "discarded_cycles", "invalid", "bad_cam_values", "reordered_batches")
 
 
+#: a cam sensor contradicting the phase on at least this fraction of revolutions is faulty
+#: (a healthy one: none; noise or a late edge: a few)
+CAM_FAULT_FRACTION = 0.5
+
+
 def data_quality(rec, chain: SignalChain) -> dict:
     """What a command's result must say about its input: the reader's problems (lost or
     corrupt chunks, truncation, skipped messages, a defaulted engine configuration) and the
@@ -644,6 +649,10 @@ def data_quality(rec, chain: SignalChain) -> dict:
     for k, v in counters.items():
         if v:
             findings.append(f"signal chain: {v} {k.replace('_', ' ')}")
+    if st.revolutions and st.cam_phase_errors >= CAM_FAULT_FRACTION * st.revolutions:
+        findings.append(f"cam sensor: its level contradicts the cycle phase on {st.cam_phase_errors} of "
+                        f"{st.revolutions} revolutions (a stuck, disconnected or inverted cam sensor); "
+                        f"{st.cycles} cycles phased (check the cam sensor and its wiring)")
     if st.edges_in == 0:
         findings.append("dead sensor: the recording holds no crank edges (/crank/edges or /can/frames)")
     elif st.cycles == 0:

@@ -373,3 +373,27 @@ def test_a_folder_as_recording_says_so(tmp_path, capsys, command):
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "a folder, not a recording file" in err and "Errno" not in err
+
+
+def test_a_stuck_cam_sensor_is_named(tmp_path, capsys):
+    """Cam levels all 0 on an engine with a cam sensor: no cycle can be phased (exit 1, as
+    before), and now the message names the cam sensor (was only 'nothing
+    identifiable'). The signal chain reads the cam levels the edges carry whatever
+    wheel.cam_sensor says, so no engine-file setting gets round a stuck one."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from monitor.bench.output import write_recording
+    from monitor.signal.types import DataLoss, EdgeBatch
+    from replay.mcap_io import read_recording
+
+    part = pathlib.Path(__file__).resolve().parents[1] / "recordings" / "m202_2000rpm_part.mcap"
+    evs = [replace(e, cam=np.zeros(len(e), np.int8)) if isinstance(e, EdgeBatch) and e.cam is not None else e
+           for e in read_recording(part).events if not isinstance(e, DataLoss)]
+    rec = tmp_path / "stuck_cam.mcap"
+    write_recording(rec, evs)
+    assert main(["identify", str(rec)]) == 1
+    err = capsys.readouterr().err
+    assert "cam sensor: its level contradicts the cycle phase on" in err, err
+    assert "check the cam sensor" in err
