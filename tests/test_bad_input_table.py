@@ -394,6 +394,8 @@ def _cases() -> list[Case]:
 
     # --- engine files
     g = "engine file (simulate --engine F)"
+    # the geometry of the engine table, so that a case about another key is refused for that key
+    geo = "[engine]\ncylinders = 4\nbore_mm = 80.5\nstroke_mm = 67.4\nconrod_mm = 125.0\ncompression_ratio = 9.2\n"
     for text, label, e in (("", "empty file", 2), ("[engine]\n", "only [engine]", 0),
                            ("[engine]\nbore_mm = -80\n", "bore_mm = -80", 2),
                            ("[engine]\ncompression_ratio = 1.0\n", "compression_ratio = 1", 2),
@@ -401,16 +403,16 @@ def _cases() -> list[Case]:
                            ("[engine]\nstroke_mm = 1e300\n", "stroke_mm = 1e300", 2),
                            ("[engine]\nfiring_order = [1, 1, 1, 1]\n", "firing_order [1, 1, 1, 1]", 2),
                            ("[engine]\nfiring_order = [1, 2]\n", "firing_order of 2 for 4 cylinders", 2),
-                           ("[wheel]\nteeth = 60\nteeth = 36\n", "a duplicated key", 2),
-                           ("[nonsense]\nx = 1\n", "an unknown section", 2),
+                           (geo + "[wheel]\nteeth = 60\nteeth = 36\n", "a duplicated key", 2),
+                           (geo + "[nonsense]\nx = 1\n", "an unknown section", 2),
                            ("[engine]\nnonsense = 1\n", "an unknown key", 2),
                            ("[wheel]\nteeth = 60\n", "no [engine] table", 2),
-                           ("[engine]\n[inertia]\nflywheel = 0\n", "inertia.flywheel = 0", 0),
-                           ("[inertia]\nflywheel = -1\n", "inertia.flywheel = -1", 2),
-                           ("[walls]\npiston_c = -300\n", "walls.piston_c = -300", 2),
+                           (geo + "[inertia]\nflywheel = 0\n", "inertia.flywheel = 0", 0),
+                           (geo + "[inertia]\nflywheel = -1\n", "inertia.flywheel = -1", 2),
+                           (geo + "[walls]\npiston_c = -300\n", "walls.piston_c = -300", 2),
                            ("\x00\x01\x02", "binary bytes", 2)):
-        # exit 0 here is an open problem (issue 19 item 10: only [engine] is the M202 defaults, a
-        # zero flywheel is accepted): not pinned by a test
+        # only [engine]: the reference engine's geometry with a warning naming the keys; a zero
+        # flywheel is accepted on purpose (an engine without one exists)
         add(g, label, (lambda t: lambda w: ["simulate", "--speed-rpm", "3000", "--engine", str(_toml(t)(w))])(text),
             e, fast=e == 2)
     add(g, "a directory", lambda w: ["simulate", "--speed-rpm", "3000", "--engine", str(w)], 2, fast=True)
