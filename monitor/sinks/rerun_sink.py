@@ -46,7 +46,7 @@ import numpy as np
 
 from monitor.results import BlockResult, DiagnosisResult
 from monitor.sinks import blueprint as bp
-from monitor.sinks.base import EVENT_LEVELS, Sink, SinkError
+from monitor.sinks.base import EVENT_LEVELS, Sink, SinkError, finite_or_none
 from monitor.sinks.plot2d import PlotFrame, fit_frame, frame_grid, needs_refit, polyline_pieces
 from monitor.sinks.viewer import (LOOPBACK, RerunProcess, RerunUnavailableError, grpc_url, port_open,
                                   start_viewer)
@@ -97,14 +97,7 @@ def _cyl_color(c: int) -> tuple[int, int, int]:
     return CYLINDER_COLORS[(int(c) - 1) % len(CYLINDER_COLORS)]
 
 
-def _f(x) -> float | None:
-    if x is None:
-        return None
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
+_f = finite_or_none
 
 
 class RerunSink(Sink):

@@ -11,6 +11,8 @@ import math
 import threading
 from collections.abc import Iterable, Sequence
 
+from monitor.sinks.base import finite_or_none
+
 #: Parameters summarised per cylinder (row keys, NOMENCLATURE names).
 SUMMARY_PARAMETERS = ("form_factor", "duration_deg", "cf_heat", "imep_pa", "mfb50_deg_atdc")
 
@@ -23,13 +25,7 @@ STATS_STATUSES = ("ok",)
 
 def _number(v: object) -> float | None:
     """``v`` as a finite float, else None (missing, bool, text, NaN)."""
-    if v is None or isinstance(v, bool):
-        return None
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
+    return None if isinstance(v, bool) else finite_or_none(v)
 
 
 class SummaryTable:
