@@ -22,3 +22,13 @@ def engine():
     from monitor.engine.config import load_engine
 
     return load_engine()
+
+
+@pytest.fixture(scope="module")
+def cfg(request):
+    """The engine a test module works on: the file its module-level ``ENGINE`` names, else the
+    reference engine (one fixture for every module; ``engine`` above is the session's M202)."""
+    from monitor.engine.config import load_engine
+
+    path = getattr(request.module, "ENGINE", None)
+    return load_engine(path) if path is not None else load_engine()

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from monitor.engine.config import load_engine
 from monitor.daq_import import DaqOptions, analyse_file, import_daq
 from replay.mcap_io import read_recording
 
@@ -25,11 +24,6 @@ G14 = DATA / "Group 14"
 
 pytestmark = pytest.mark.skipif(not (DATA / "FILE_SUMMARY_derived.csv").exists(),
                                 reason="TU/e genset data not available at ../shared/data/tue-genset")
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_engine(ENGINE)
 
 
 def _summary() -> list[dict]:

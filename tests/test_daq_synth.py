@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
-from monitor.engine.config import load_engine
 from monitor.signal import daq as D
 from monitor.daq_import import (DaqImportError, DaqOptions, analyse_samples, import_daq, read_daq_table)
 from replay.mcap_io import read_recording
@@ -24,11 +23,6 @@ from replay.mcap_io import read_recording
 ENGINE = Path(__file__).resolve().parents[1] / "monitor" / "engine" / "data" / "genset_gx200.toml"
 FS = 100_000.0
 LOW, HIGH = -0.7, 4.0
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_engine(ENGINE)
 
 
 class Synth:

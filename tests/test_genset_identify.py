@@ -25,7 +25,6 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from monitor.engine.config import load_engine
 from monitor.engine.cylinder import CycleModel
 from monitor.engine.geometry import Geometry, volume_array
 from monitor.identify.pressure import CalibrationError, model_pressure_at, polytropic_fit
@@ -37,11 +36,6 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "tue-genset"
 G14 = DATA / "Group 14"
 need_data = pytest.mark.skipif(not (DATA / "FILE_SUMMARY_derived.csv").exists(),
                                reason="TU/e genset data not available at ../shared/data/tue-genset")
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_engine(ENGINE)
 
 
 # --------------------------------------------------------------------------------------------

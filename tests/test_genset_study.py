@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from monitor.engine.config import load_engine
 from monitor.engine.cylinder import CycleInputs, CycleModel, ModelOptions
 from monitor.identify.pressure import PressureTrace, fit_pressure
 from monitor.realengine.speedtrace import IntervalOperator
@@ -33,11 +32,6 @@ ENGINE = ROOT / "monitor" / "engine" / "data" / "genset_gx200.toml"
 DATA = ROOT.parent / "shared" / "data" / "tue-genset"
 need_data = pytest.mark.skipif(not (DATA / "FILE_SUMMARY_derived.csv").exists(),
                                reason="TU/e genset data not available at ../shared/data/tue-genset")
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_engine(ENGINE)
 
 
 def test_interval_operator_exact_means():

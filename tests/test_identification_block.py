@@ -13,17 +13,11 @@ import numpy as np
 import pytest
 
 from monitor.analysis import DRIFT_REL, identification_block
-from monitor.engine.config import load_engine
 from monitor.signal.chain import AveragedCycle
 from monitor.signal.smoothing import periodic_smoothing_spline
 
 OMEGA0 = 314.0
 N_CYC = 10
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_engine()
 
 
 def _ripple(cfg) -> np.ndarray:

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from monitor.engine.config import load_engine
 from monitor.engine.cylinder import CycleInputs, CycleModel
 from monitor.identify.pressure import (PEG_TOLERANCE, PressureTrace, fit_pressure, model_pressure_at, pegging_plan,
                                        polytropic_peg)
@@ -34,9 +33,7 @@ OFFSET_PA = 25e5
 PEG_BIAS_BOUND = 0.12
 
 
-@pytest.fixture(scope="module")
-def cfg():
-    return load_engine(ROOT / "monitor" / "engine" / "data" / "genset_gx200.toml")
+ENGINE = ROOT / "monitor" / "engine" / "data" / "genset_gx200.toml"  # the conftest's cfg
 
 
 def _model_trace(cfg, inputs: CycleInputs, offset_pa: float, step_deg: float = 0.5) -> PressureTrace:

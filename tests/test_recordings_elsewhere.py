@@ -12,18 +12,12 @@ from monitor.analysis import (FIRED_UNLEARNED_ORDERS, MIN_BLOCK_CYCLES, NothingI
 from monitor.bench.output import write_recording
 from monitor.bench.runner import VirtualBench, run_session
 from monitor.bench.session import standard_session
-from monitor.engine.config import load_engine
 from monitor.engine.cylinder import CycleInputs, CycleModel
 from monitor.signal.chain import SignalChain, SignalOptions
 from monitor.signal.sync import WheelLayout
 from monitor.worker import inputs_from_op
 
 WHEEL = {"tooth_error_deg": 0.03, "runout": 7e-4}  # a normal production wheel: 0.03 deg rms, 0.04 deg run-out
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return load_engine()
 
 
 @pytest.fixture(scope="module")
