@@ -26,7 +26,7 @@ from .engine.config import EngineConfig
 from .signal.chain import AveragedCycle, SignalChain, SignalOptions
 from .signal.oplabel import ModeInference, infer_mode
 from .signal.types import DataLoss, EdgeBatch, OperatingPoint, PressureCycle
-from .worker import fired_reference_ripple, inputs_from_op
+from .worker import fired_reference_ripple, inputs_from_op, wheel_reference_ripple
 from .errors import MonitorError
 
 SOURCES = ("speed", "pressure", "both")
@@ -499,16 +499,14 @@ class AnalysisResult:
 
 
 def _ripple_for(cfg: EngineConfig, seg: Segment, cr: float) -> np.ndarray | None:
-    """Model-predicted relative speed ripple of a motored/cranking segment."""
-    from .identify.cranking import CrankingModel, cycle_mean_speed_rpm
+    """Model-predicted relative speed ripple of a motored/cranking segment at its mean speed
+    (``worker.wheel_reference_ripple``, the node's)."""
+    from .identify.cranking import cycle_mean_speed_rpm
 
     if not seg.blocks:
         return None
     om, _, _ = seg.mean_omega()
-    op = inputs_from_op(seg.op, cycle_mean_speed_rpm(om))
-    model = CrankingModel(cfg, op)
-    sim = model.omega([cr] * cfg.engine.cylinders)
-    return sim / sim.mean() - 1.0
+    return wheel_reference_ripple(cfg, seg.op, cycle_mean_speed_rpm(om), cr)
 
 
 ENGINE_ORDERS = (2, 4, 6, 8)

@@ -266,8 +266,8 @@ def wheel_reference_ripple(cfg: EngineConfig, op: OperatingPoint | None, speed_r
                            compression_ratio: float) -> np.ndarray:
     """Relative speed ripple omega/mean - 1 (720, crank angle) the model predicts for a
     motored or cranking phase: what the signal chain must remove before it learns tooth
-    and run-out errors there (inertia and compression ripple look like wheel errors; see
-    MAGNITUDES.md and ``monitor.analysis._ripple_for``, which does the same offline)."""
+    and run-out errors there (inertia and compression ripple look like wheel errors); the
+    offline analysis uses it too (``monitor.analysis._ripple_for``)."""
     from .identify.cranking import CrankingModel
 
     inputs = replace(inputs_for(op, fired=False), speed_rpm=float(speed_rpm))
