@@ -828,6 +828,14 @@ def _decode_operating_point(obj: Any, log_time: int) -> OperatingPoint:
 # reader: events
 
 
+def refuse_folder(path: str | os.PathLike) -> Path:
+    """``path`` as a Path; a folder is refused (a recording is one file), with the way out."""
+    p = Path(path)
+    if p.is_dir():
+        raise RecordingError(f"{p}: a folder, not a recording file (name an .mcap file; `monitor batch` takes folders)")
+    return p
+
+
 class RecordingReader:
     """Stream the events of one recording in file order (see the module docstring).
 
@@ -840,10 +848,7 @@ class RecordingReader:
 
     def __init__(self, path: str | os.PathLike, *, include_truth: bool = True, can_batch_edges: int = 256,
                  can_batch_span_ns: int | None = 100_000_000):
-        self.path = Path(path)
-        if self.path.is_dir():
-            raise RecordingError(f"{self.path}: a folder, not a recording file (name an .mcap file; "
-                                 "`monitor batch` takes folders)")
+        self.path = refuse_folder(path)
         self.include_truth = include_truth
         self.can_batch_edges = can_batch_edges
         self.can_batch_span_ns = can_batch_span_ns

@@ -230,11 +230,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.node import Node
+    from replay.mcap_io import refuse_folder
     from replay.player import Player
 
-    if os.path.isdir(args.recording):
-        raise FlagError(f"{args.recording}: a folder, not a recording file (name an .mcap file; "
-                        "`monitor batch` takes folders)")
+    refuse_folder(args.recording)  # before any output is made
     if not os.path.isfile(args.recording):
         raise FileNotFoundError(f"no such recording: {args.recording}")
     overflow = args.overflow or ("merge" if args.realtime else "wait")
