@@ -30,19 +30,9 @@ class OperatingPoints:
             return
         self.counts["operating_points"] += 1
         if self.chain is not None:
-            # the block in progress belongs to the phase it was measured in: closed with what
-            # it has (a short block from MIN_BLOCK_CYCLES cycles, as monitor identify does),
-            # so no block straddles the change
-            from ..analysis import MIN_BLOCK_CYCLES, _min_cycles
-
             pending = self.chain.pending_cycles
-            # a cranking phase from one complete cycle (MIN_CRANKING_BLOCK_CYCLES), as identify
-            least = _min_cycles(self.op, MIN_BLOCK_CYCLES) if self.op is not None else MIN_BLOCK_CYCLES
-            blocks = self.chain.flush(least, int(op.log_time_ns or 0))
-            if pending and not blocks:
+            if pending and not self._close_block_in_progress(op.log_time_ns):
                 self.counts["cycles_dropped_at_changes"] += pending
-            for blk in blocks:
-                self._on_block(blk)
         self.op = op
         self.op_id += 1
         if self.chain is not None:
@@ -66,11 +56,21 @@ class OperatingPoints:
         (``monitor.signal.oplabel.infer_mode``), as ``monitor identify`` does."""
         if not loses_operating_points(problem) or self.chain is None or self.op is None:
             return
+        self._close_block_in_progress(problem.log_time_ns)
+        self._after_loss = f"{problem.kind}: {problem.message}"
+
+    def _close_block_in_progress(self, log_time_ns: int | None) -> int:
+        """The block in progress belongs to the phase it was measured in: closed with what it
+        has (a short block from MIN_BLOCK_CYCLES cycles, a cranking one from one complete
+        cycle, as ``monitor identify`` does), so no block straddles a change or a loss.
+        Returns the number of blocks closed."""
         from ..analysis import MIN_BLOCK_CYCLES, _min_cycles
 
-        for blk in self.chain.flush(_min_cycles(self.op, MIN_BLOCK_CYCLES), int(problem.log_time_ns or 0)):
+        least = _min_cycles(self.op, MIN_BLOCK_CYCLES) if self.op is not None else MIN_BLOCK_CYCLES
+        blocks = self.chain.flush(least, int(log_time_ns or 0))
+        for blk in blocks:
             self._on_block(blk)
-        self._after_loss = f"{problem.kind}: {problem.message}"
+        return len(blocks)
 
     def _infer_after_loss(self, blk: AveragedCycle) -> None:
         """The operating point of the first block after lost data, from the block itself: the
