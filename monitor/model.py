@@ -167,7 +167,7 @@ class EngineModel:
         self.ivc_sensitivity: dict[int, np.ndarray] = {}
 
     def _inputs(self, m: float, d: float, cf: float) -> CycleInputs:
-        return replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf)
+        return CombustionParams(m, d, cf).inputs(self.op)
 
     def _store(self, key, r) -> None:
         if len(self._cache) > 64:
