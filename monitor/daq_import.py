@@ -41,11 +41,13 @@ import gzip
 import io
 import math
 import os
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from monitor.acquisition.events import Event, SourceBase
 from monitor.engine.config import EngineConfig
 from monitor.signal import daq as D
 from monitor.signal.types import EdgeBatch, OperatingPoint, PressureCycle
@@ -473,16 +475,15 @@ def _pressure_pa(c: CycleData, o: DaqOptions) -> np.ndarray:
     return p
 
 
-def write_recording(out: str | os.PathLike, cfg: EngineConfig, files: list[FileImport], options: DaqOptions,
-                    compression: str = "zstd") -> dict:
-    """Write the analysed files as one recording (order kept; see the module docstring)."""
-    from replay.mcap_io import RecordingError, RecordingWriter
-
+def daq_messages(cfg: EngineConfig, files: list[FileImport], options: DaqOptions
+                 ) -> tuple[list[tuple[int, int, object]], list[dict], int]:
+    """The analysed files as one time-ordered stream: ((log_time_ns, order, event) sorted,
+    per-file placement, pressure cycles); events are OperatingPoint, EdgeBatch, PressureCycle."""
     o = options
     nt = cfg.wheel.teeth - cfg.wheel.missing
     timer_hz = float(cfg.sensor.timer_hz)
     wrap = 1 << int(cfg.sensor.timer_bits)
-    msgs: list[tuple[int, int, str, object]] = []  # (log_time_ns, order, kind, payload)
+    msgs: list[tuple[int, int, object]] = []  # (log_time_ns, order, event)
     t_file = float(o.start_time_s)
     seq_offset = 0
     last_seq = 0  # the last edge sequence number of the previous file
@@ -514,35 +515,60 @@ def write_recording(out: str | os.PathLike, cfg: EngineConfig, files: list[FileI
             t0 = t_file + p0 / fs
             op = OperatingPoint(mode=mode, speed_rpm=float(rpm),
                                 extra={"source_file": os.path.basename(fi.source)})
-            msgs.append((int(round(t0 * 1e9)), order, "op", op))
+            msgs.append((int(round(t0 * 1e9)), order, op))
             order += 1
         # edge batches: split at counter discontinuities and at tooth 0 (one revolution each)
         brk = np.flatnonzero((np.diff(seq) != 1) | (np.mod(seq[1:], nt) == 0)) + 1
         for s, e in zip(np.concatenate([[0], brk]), np.concatenate([brk, [seq.size]])):
             b = EdgeBatch(counter=int(seq[s] % 65536), ticks=ticks[s:e], cam=None, log_time_ns=int(t_ns[e - 1]))
-            msgs.append((int(t_ns[e - 1]), order, "edges", b))
+            msgs.append((int(t_ns[e - 1]), order, b))
             order += 1
         # pressure cycles
         for c in fi.cycles:
             t_end = t_file + c.end_position / fs  # stamped when the cycle is complete (+360 deg ATDC)
             pc = PressureCycle(cylinder=1, cycle=cycle_no, angle_start_deg=c.angle_start_deg, step_deg=c.step_deg,
                                pressure_pa=_pressure_pa(c, o), log_time_ns=int(round(t_end * 1e9)))
-            msgs.append((pc.log_time_ns, order, "pressure", pc))
+            msgs.append((pc.log_time_ns, order, pc))
             order += 1
             cycle_no += 1
         per_file.append({"source": fi.source, "bench_start_s": t_file, "first_counter": int(seq[0] % 65536)})
         t_file += fi.duration_s + o.gap_s
     msgs.sort(key=lambda m: (m[0], m[1]))
+    return msgs, per_file, cycle_no
+
+
+class DaqSource(SourceBase):
+    """DAQ files as a :class:`~monitor.acquisition.events.Source`: the events ``monitor
+    import-daq`` would write (the engine first), without the recording file."""
+
+    def __init__(self, paths: list, cfg: EngineConfig, options: DaqOptions):
+        if not paths:
+            raise DaqImportError("no input files")
+        self.paths, self.cfg, self.options = list(paths), cfg, options
+
+    def __iter__(self) -> Iterator[Event]:
+        files = [analyse_file(p, self.cfg, self.options) for p in self.paths]
+        yield self.cfg
+        for _, _, ev in daq_messages(self.cfg, files, self.options)[0]:
+            yield ev
+
+
+def write_recording(out: str | os.PathLike, cfg: EngineConfig, files: list[FileImport], options: DaqOptions,
+                    compression: str = "zstd") -> dict:
+    """Write the analysed files as one recording (order kept; see the module docstring)."""
+    from replay.mcap_io import RecordingError, RecordingWriter
+
+    msgs, per_file, cycle_no = daq_messages(cfg, files, options)
     try:
         with RecordingWriter(out, compression=compression) as w:
             w.write_engine_config(cfg, log_time_ns=msgs[0][0] if msgs else 0)
-            for t, _, kind, payload in msgs:
-                if kind == "op":
-                    w.write_operating_point(payload, log_time_ns=t)
-                elif kind == "edges":
-                    w.write_edges(payload)
+            for t, _, ev in msgs:
+                if isinstance(ev, OperatingPoint):
+                    w.write_operating_point(ev, log_time_ns=t)
+                elif isinstance(ev, EdgeBatch):
+                    w.write_edges(ev)
                 else:
-                    w.write_pressure(payload)
+                    w.write_pressure(ev)
             n_msgs = w.message_count
     except RecordingError as exc:
         raise DaqImportError(f"{out}: {exc}") from exc

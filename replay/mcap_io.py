@@ -40,7 +40,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
@@ -49,7 +49,7 @@ from mcap.records import Channel, ChunkIndex, Header, Schema, Statistics
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from monitor.acquisition.events import Problem, loses_operating_points
+from monitor.acquisition.events import Event, Problem, SourceBase, TruthMessage, loses_operating_points
 from monitor.acquisition.frames import (
     CRANK_EDGE_DLC,
     CRANK_EDGE_ID,
@@ -92,25 +92,6 @@ class RecordingFormatError(RecordingError):
 # event types
 
 
-@dataclass(frozen=True)
-class TruthMessage:
-    """A ``/truth/...`` message of a synthetic recording: what the generator knew.
-
-    Kept apart from the data: the monitor must never use it for identification or diagnosis
-    (tests and benchmarks may). ``subtopic`` is the topic without the ``/truth/`` prefix.
-    """
-
-    topic: str
-    data: Any
-    log_time_ns: int
-    is_truth: bool = True
-
-    @property
-    def subtopic(self) -> str:
-        return self.topic[len(S.TOPIC_TRUTH_PREFIX):]
-
-
-Event = Union[EngineConfig, OperatingPoint, EdgeBatch, PressureCycle, TruthMessage, Problem]
 
 
 @dataclass(frozen=True)
@@ -836,7 +817,7 @@ def refuse_folder(path: str | os.PathLike) -> Path:
     return p
 
 
-class RecordingReader:
+class RecordingReader(SourceBase):
     """Stream the events of one recording in file order (see the module docstring).
 
     Iterating yields :class:`EngineConfig` (first, from ``/engine/config`` or the defaults),
@@ -896,7 +877,14 @@ class RecordingReader:
         if self._started:
             raise RecordingError("a RecordingReader iterates once; make a new one to read again")
         self._started = True
-        return self._events()
+        self._iterator = self._events()
+        return self._iterator
+
+    def close(self) -> None:
+        """Close the file of an iteration not run to its end (the Source protocol)."""
+        it = getattr(self, "_iterator", None)
+        if it is not None:
+            it.close()
 
     def _events(self) -> Iterator[Event]:
         out: list[Event] = []  # problems raised by the scanner land here and are yielded in order

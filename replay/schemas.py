@@ -8,15 +8,17 @@ from __future__ import annotations
 
 import json
 
+from monitor.acquisition.events import OPERATING_POINT_TOPIC, TRUTH_TOPIC_PREFIX
+
 PROFILE = "crank-monitor/1"
 _DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
 TOPIC_ENGINE_CONFIG = "/engine/config"
-TOPIC_OPERATING_POINT = "/bench/operating_point"
+TOPIC_OPERATING_POINT = OPERATING_POINT_TOPIC
 TOPIC_EDGES = "/crank/edges"
 TOPIC_CAN_FRAMES = "/can/frames"
 TOPIC_PRESSURE_FMT = "/cylinder/{cylinder}/pressure"
-TOPIC_TRUTH_PREFIX = "/truth/"
+TOPIC_TRUTH_PREFIX = TRUTH_TOPIC_PREFIX
 
 _TABLES = ("engine", "valves", "masses", "inertia", "wheel", "sensor", "fuel", "walls", "friction", "model")
 _num = {"type": "number"}

@@ -557,3 +557,38 @@ def test_glitch_splits_the_record_into_runs(tmp_path, cfg):
     for b in blocks:  # the phase survives the jump (counter parity kept)
         kmin = int(np.argmin(b.omega_raw_rad_s))
         assert min(kmin, 720 - kmin) <= 2
+
+
+def test_daq_source_gives_the_events_the_import_writes(tmp_path, cfg):
+    """The DAQ adapter of the Source protocol yields the engine, then the same operating points,
+    edge batches and pressure cycles as the recording ``import-daq`` writes from the same files."""
+    from monitor.acquisition.events import Source
+    from monitor.daq_import import DaqSource
+    from monitor.signal.types import EdgeBatch, OperatingPoint, PressureCycle
+    from replay.mcap_io import RecordingReader
+
+    s = Synth(rpm=1500.0, dip=0.06, comp_parity=1, tdc_deg=cfg.wheel.first_tooth_to_tdc1_deg)
+    f = tmp_path / "synth.txt.gz"
+    _write_daq(f, s, n=30000)
+    opts = DaqOptions(pressure_gain_bar_per_v=13.0)
+    import_daq([f], tmp_path / "synth.mcap", cfg, opts)
+    src = DaqSource([f], cfg, opts)
+    assert isinstance(src, Source)
+    with src:
+        direct = list(src)
+    read = [e for e in RecordingReader(tmp_path / "synth.mcap")]
+    assert direct[0] is cfg and read[0].engine.name == cfg.engine.name
+    kinds = (OperatingPoint, EdgeBatch, PressureCycle)
+    a = [e for e in direct[1:] if isinstance(e, kinds)]
+    b = [e for e in read[1:] if isinstance(e, kinds)]
+    assert len(a) == len(b) > 10
+    for x, y in zip(a, b):
+        assert type(x) is type(y)
+        if isinstance(x, EdgeBatch):
+            assert x.counter == y.counter and np.array_equal(x.ticks, y.ticks)
+        elif isinstance(x, PressureCycle):
+            assert x.cycle == y.cycle and np.allclose(x.pressure_pa, y.pressure_pa, rtol=1e-12)
+        else:
+            assert x.mode == y.mode and x.speed_rpm == pytest.approx(y.speed_rpm, rel=1e-12)
+    with pytest.raises(DaqImportError, match="no input files"):
+        DaqSource([], cfg, opts)

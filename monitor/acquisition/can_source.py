@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from monitor.errors import import_extra
-from monitor.acquisition.events import AcquisitionError, Problem
+from monitor.acquisition.events import AcquisitionError, Problem, SourceBase
 from monitor.acquisition.frames import (
     CRANK_EDGE_DLC,
     CRANK_EDGE_ID,
@@ -80,7 +80,7 @@ def open_bus(interface: str, channel: object, bitrate: int | None = None, **kwar
         raise CanSourceError(f"CAN interface {interface!r} is not available in python-can: {exc}") from exc
 
 
-class CanEdgeSource:
+class CanEdgeSource(SourceBase):
     """CrankEdge frames from a CAN bus, delivered as :class:`EdgeBatch` and :class:`Problem` events.
 
     ``interface``/``channel``/``bitrate``: as for ``can.Bus`` (bitrate is ignored by ``virtual``

@@ -1,14 +1,25 @@
-"""Event types that acquisition (live CAN) and replay (MCAP) deliver besides the shared data
-types of :mod:`monitor.signal.types` (``EdgeBatch``, ``OperatingPoint``, ``PressureCycle``).
+"""The events every source delivers, and the one abstract :class:`Source`.
 
-Both sources yield the same types, so the node can consume either one: data events are the
-shared types, and anything that went wrong on the way is a :class:`Problem` event, which a
-consumer may log and otherwise ignore (it never carries data).
+A source (python-can's idea of one abstract bus with thin adapters) is an iterable of
+:data:`Event` s with a ``close()``: the live CAN source
+(:class:`monitor.acquisition.can_source.CanEdgeSource`), a recording
+(:class:`replay.mcap_io.RecordingReader`), DAQ files (:class:`monitor.daq_import.DaqSource`)
+or any iterable of events the node is given. Data events are the shared types of
+:mod:`monitor.signal.types` (``EdgeBatch``, ``OperatingPoint``, ``PressureCycle``) and the
+engine (``EngineConfig``, first, where the source knows it); the bench's ``/truth/``
+messages are :class:`TruthMessage` (never used by the estimators); anything that went
+wrong on the way is a :class:`Problem` event, which a consumer may log and otherwise
+ignore (it never carries data).
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any, Protocol, Union, runtime_checkable
+
+from ..engine.config import EngineConfig
 from ..errors import MonitorError
+from ..signal.types import EdgeBatch, OperatingPoint, PressureCycle
 
 SEVERITIES = ("info", "warning", "error")
 
@@ -48,6 +59,55 @@ class Problem:
             where.append(f"offset={self.offset}")
         loc = f" [{', '.join(where)}]" if where else ""
         return f"{self.severity}: {self.kind}: {self.message}{loc}"
+
+
+#: the topic prefix of the bench's truth messages (``replay.schemas.TOPIC_TRUTH_PREFIX``)
+TRUTH_TOPIC_PREFIX = "/truth/"
+
+
+@dataclass(frozen=True)
+class TruthMessage:
+    """A ``/truth/...`` message of a synthetic recording: what the generator knew.
+
+    Kept apart from the data: the monitor must never use it for identification or diagnosis
+    (tests and benchmarks may). ``subtopic`` is the topic without the ``/truth/`` prefix.
+    """
+
+    topic: str
+    data: Any
+    log_time_ns: int
+    is_truth: bool = True
+
+    @property
+    def subtopic(self) -> str:
+        return self.topic[len(TRUTH_TOPIC_PREFIX):]
+
+
+#: what a source yields
+Event = Union[EngineConfig, OperatingPoint, EdgeBatch, PressureCycle, TruthMessage, Problem]
+
+
+@runtime_checkable
+class Source(Protocol):
+    """One abstract source of :data:`Event` s: iterate it once for its events, in order; ``close()``
+    releases what it holds (a bus, a file) and may be called more than once."""
+
+    def __iter__(self) -> Iterator[Event]: ...
+
+    def close(self) -> None: ...
+
+
+class SourceBase:
+    """Context-manager behaviour of a :class:`Source` (``with source: for ev in source: ...``)."""
+
+    def close(self) -> None:
+        """Nothing to release (a subclass with a bus or a file overrides it)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 #: the topic of operating-point messages (``replay.schemas.TOPIC_OPERATING_POINT``)

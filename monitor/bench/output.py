@@ -27,7 +27,9 @@ from ..signal.types import EdgeBatch, OperatingPoint, PressureCycle
 def write_recording(path: str | os.PathLike, events: Iterable, *, can_frames: bool = False,
                     compression: str = "zstd", on_event: Callable[[object], None] | None = None) -> dict:
     """Write ``events`` to ``path``; returns counts per kind. The file is finished even on an exception."""
-    from replay.mcap_io import RecordingWriter, TruthMessage
+    from replay.mcap_io import RecordingWriter
+
+    from ..acquisition.events import TruthMessage
 
     counts = {"edge_batches": 0, "edges": 0, "operating_points": 0, "pressure_cycles": 0, "truth": 0,
               "can_frames": 0}

@@ -4,7 +4,7 @@
 the :class:`~monitor.engine.config.EngineConfig`, one
 :class:`~monitor.signal.types.OperatingPoint` per phase, :class:`~monitor.signal.types.EdgeBatch`
 es of crank edges (raw timer ticks, 16-bit counter, cam level), optional
-:class:`~monitor.signal.types.PressureCycle` s, and :class:`~replay.mcap_io.TruthMessage` s
+:class:`~monitor.signal.types.PressureCycle` s, and :class:`~monitor.acquisition.events.TruthMessage` s
 (``/truth/...``: what the generator knew). :mod:`monitor.bench.output` writes them to MCAP
 or publishes the edges on a CAN bus.
 
@@ -137,7 +137,7 @@ class _FastFriction:
 
 
 def _truth(topic: str, data, t_ns: int):
-    from replay.mcap_io import TruthMessage
+    from ..acquisition.events import TruthMessage
 
     return TruthMessage("/truth/" + topic, data, int(t_ns))
 
