@@ -25,7 +25,8 @@ def _edges_workload(tmp: str, n_batches: int, repeats: int) -> dict:
     from mcap.writer import CompressionType, Writer
 
     from monitor.acquisition.testsignal import constant_speed_batches
-    from replay.mcap_io import RecordingWriter, iter_events
+    from replay.reader import iter_events
+    from replay.writer import RecordingWriter
     from monitor.signal.types import EdgeBatch
 
     batches = constant_speed_batches(58 * n_batches, 58, start_ticks=2**32 - 10**9)
@@ -80,7 +81,8 @@ def _can_workload(tmp: str, n_frames: int, repeats: int) -> dict:
     from monitor.acquisition.frames import CRANK_EDGE_ID, encode_edges
     from monitor.acquisition.testsignal import constant_speed_ticks
     from monitor.signal.types import EdgeBatch
-    from replay.mcap_io import RecordingWriter, iter_events
+    from replay.reader import iter_events
+    from replay.writer import RecordingWriter
 
     ticks, cam, t_ns = constant_speed_ticks(n_frames, start_ticks=2**32 - 10**9)
     buf = encode_edges(ticks, 0, cam)

@@ -95,7 +95,7 @@ def analyse(name: str, data: Path = DATA) -> dict:
     from monitor.signal.chain import SignalOptions
     from monitor.signal.sync import WheelLayout
     from monitor.worker import inputs_from_op
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     rec = read_recording(data / f"{name}.mcap")
     key = json.loads((data / f"{name}.key.json").read_text())

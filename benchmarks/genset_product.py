@@ -136,7 +136,7 @@ def measured_imep(recording: Path, import_report: dict | None) -> dict:
     pressure cycle, ``pressure_imep``; mean over the burning cycles, ``pressure_channel_summary``),
     over all records and per record (cycles grouped by the records' log-time windows)."""
     from monitor.diagnose.signatures import pressure_channel_summary, pressure_imep
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     rec = read_recording(recording)
     im = pressure_imep(rec.engine, rec.pressure)

@@ -783,7 +783,7 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
     ``cycles_per_block``: cycles averaged per block; a phase shorter than a block is one
     short block down to ``MIN_BLOCK_CYCLES``. Raises ``NothingIdentifiable`` when neither a
     cranking phase (compression ratio) nor a steady fired phase (combustion) has a block."""
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     from .identify.cranking import cycle_mean_speed_rpm, fit_compression_ratio
     from .identify.measurement import MeasurementOperator

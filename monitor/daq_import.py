@@ -556,7 +556,8 @@ class DaqSource(SourceBase):
 def write_recording(out: str | os.PathLike, cfg: EngineConfig, files: list[FileImport], options: DaqOptions,
                     compression: str = "zstd") -> dict:
     """Write the analysed files as one recording (order kept; see the module docstring)."""
-    from replay.mcap_io import RecordingError, RecordingWriter
+    from replay.format import RecordingError
+    from replay.writer import RecordingWriter
 
     msgs, per_file, cycle_no = daq_messages(cfg, files, options)
     try:

@@ -15,7 +15,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from monitor.acquisition.events import Problem
-from replay.mcap_io import Event, Progress, RecordingError, RecordingReader
+from monitor.acquisition.events import Event
+from replay.format import Progress, RecordingError
+from replay.reader import RecordingReader
 
 
 @dataclass(frozen=True)

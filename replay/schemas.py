@@ -2,7 +2,7 @@
 
 They document each payload of docs/recording-format.md for other tools (Foxglove, mcap CLI).
 The reader does not run a JSON-schema validator: it checks the same constraints by hand in
-:mod:`replay.mcap_io` (faster, and with messages that say what is wrong).
+:mod:`replay.codecs` (faster, and with messages that say what is wrong).
 """
 from __future__ import annotations
 

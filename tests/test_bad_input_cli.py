@@ -176,7 +176,7 @@ def test_bench_refuses_to_overwrite(tmp_path, capsys):
 
 
 def test_bench_overwrite_replaces_only_when_done(tmp_path, capsys):
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     out = tmp_path / "x.mcap"
     out.write_bytes(b"precious")
@@ -208,7 +208,7 @@ def test_import_daq_refuses_to_overwrite(tmp_path, capsys):
     _one_line_error(capsys, "--out", "--overwrite")
     assert out.read_bytes() == b"precious"
     assert main(argv + ["--overwrite"]) == 0
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     assert not read_recording(out).errors
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o.mcap", "s.txt.gz"]
@@ -386,7 +386,7 @@ def test_a_stuck_cam_sensor_is_named(tmp_path, capsys):
 
     from monitor.bench.output import write_recording
     from monitor.signal.types import DataLoss, EdgeBatch
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     part = pathlib.Path(__file__).resolve().parents[1] / "recordings" / "m202_2000rpm_part.mcap"
     evs = [replace(e, cam=np.zeros(len(e), np.int8)) if isinstance(e, EdgeBatch) and e.cam is not None else e

@@ -63,7 +63,7 @@ def test_shipped_engine_files_still_load(path):
 
 @pytest.mark.parametrize("path", sorted(glob.glob(str(ROOT / "recordings/*.mcap"))))
 def test_shipped_recordings_keep_their_engine(path):
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     rec = read_recording(path)
     assert rec.engine_from_recording
@@ -74,7 +74,7 @@ def test_recording_config_with_huge_teeth_is_refused(tmp_path):
     sys.path.insert(0, str(ROOT / "tests"))
     from test_replay_io import write_raw
 
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     p = tmp_path / "t.mcap"
     write_raw(p, [("/engine/config", {"wheel": {"teeth": 100_000_000}}, 0)])

@@ -20,7 +20,7 @@ from monitor.analysis import data_quality
 from monitor.signal.chain import SignalChain, SignalOptions
 from monitor.signal.errors import SignalConfigError
 from monitor.signal.types import EdgeBatch
-from replay.mcap_io import read_recording
+from replay.reader import read_recording
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RECORDING = ROOT / "recordings" / "m202_3000rpm_wot.mcap"

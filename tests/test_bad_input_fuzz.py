@@ -123,7 +123,7 @@ def test_fuzz_recording_config(tmp_path_factory, config):
     global _EDGES
     from test_replay_io import write_raw
 
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     if _EDGES is None:
         _EDGES = _edge_messages()
@@ -145,7 +145,7 @@ def test_edges_of_the_config_fuzz_are_read(tmp_path):
     """The fuzz recording's edge messages follow the contract (so the fuzz reaches the chain)."""
     from test_replay_io import write_raw
 
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     p = tmp_path / "r.mcap"
     write_raw(p, [("/engine/config", _DEFAULT, 0)] + _edge_messages())

@@ -20,7 +20,7 @@ from monitor.analysis import analyze_recording, segment_events
 from monitor.signal.chain import SignalOptions
 from monitor.signal.oplabel import infer_mode
 from monitor.signal.types import DataLoss
-from replay.mcap_io import read_recording
+from replay.reader import read_recording
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RECORDING = ROOT / "recordings" / "m202_3000rpm_wot.mcap"

@@ -135,7 +135,7 @@ def test_live_interrupted_exits_like_every_command(tmp_path, sig, code):
     _, err = _interrupt(proc, sig, listening)
     assert proc.returncode == code, err[-2000:]
     assert "Traceback" not in err
-    from replay.mcap_io import RecordingReader
+    from replay.reader import RecordingReader
 
     rd = RecordingReader(rec)
     list(rd)

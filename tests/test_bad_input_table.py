@@ -91,7 +91,7 @@ def _bytes(data: bytes, name="r.mcap"):
 
 
 def _events(src=PART):
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     return read_recording(src).events
 

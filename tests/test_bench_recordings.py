@@ -15,7 +15,7 @@ RECORDINGS = ["m202_3000rpm_wot.mcap", "m202_2000rpm_part.mcap", "m202_3000rpm_p
 
 
 def _read(name):
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     path = ROOT / "recordings" / name
     if not path.exists():
@@ -180,7 +180,7 @@ def short_events():
 
 def test_can_frames_recording_replays_to_the_same_edges(tmp_path, short_events):
     from monitor.bench.output import write_recording
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     a, b = tmp_path / "edges.mcap", tmp_path / "can.mcap"
     ca = write_recording(a, short_events)
@@ -252,7 +252,7 @@ def test_publish_paces_by_bench_time(short_events):
 
 def test_cli_bench_writes_a_recording(tmp_path, capsys):
     from monitor.cli import main
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     out = tmp_path / "cli.mcap"
     rc = main(["bench", "--out", str(out), "--seconds", "0.12", "--cranking-rpm", "0", "--speed-rpm", "3000",

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from monitor.daq_import import DaqOptions, analyse_file, import_daq
-from replay.mcap_io import read_recording
+from replay.reader import read_recording
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "tue-genset"
 ENGINE = Path(__file__).resolve().parents[1] / "monitor" / "engine" / "data" / "genset_gx200.toml"

@@ -18,7 +18,7 @@ from scipy.special import erf
 
 from monitor.signal import daq as D
 from monitor.daq_import import (DaqImportError, DaqOptions, analyse_samples, import_daq, read_daq_table)
-from replay.mcap_io import read_recording
+from replay.reader import read_recording
 
 ENGINE = Path(__file__).resolve().parents[1] / "monitor" / "engine" / "data" / "genset_gx200.toml"
 FS = 100_000.0
@@ -565,7 +565,7 @@ def test_daq_source_gives_the_events_the_import_writes(tmp_path, cfg):
     from monitor.acquisition.events import Source
     from monitor.daq_import import DaqSource
     from monitor.signal.types import EdgeBatch, OperatingPoint, PressureCycle
-    from replay.mcap_io import RecordingReader
+    from replay.reader import RecordingReader
 
     s = Synth(rpm=1500.0, dip=0.06, comp_parity=1, tdc_deg=cfg.wheel.first_tooth_to_tdc1_deg)
     f = tmp_path / "synth.txt.gz"

@@ -629,7 +629,7 @@ def test_bench_clock_maps_timer_time_across_a_wrap(engine):
 
 
 def test_truth_never_reaches_the_node_and_bad_input_is_refused(engine):
-    from replay.mcap_io import TruthMessage
+    from monitor.acquisition.events import TruthMessage
 
     sink = CaptureSink()
     node = Node(engine, sink=sink, identifier_factory=lambda *a: SlowIdentifier(delay_s=0.0))

@@ -65,7 +65,7 @@ def test_live_command_records_and_closes_cleanly_on_ctrl_c(cranking_session, tmp
     import can
 
     from monitor.acquisition.can_source import start_sender_thread
-    from replay.mcap_io import RecordingReader, read_recording
+    from replay.reader import RecordingReader, read_recording
 
     ch = f"h9-live-{next(_chan)}"
     rec = tmp_path / "live.mcap"

@@ -137,7 +137,7 @@ def continuation(session: Session) -> dict:
 
 def write_session(path, session: Session) -> Session:
     """Write the session as a ``crank-monitor/1`` recording (with ``/truth/phase`` messages)."""
-    from replay.mcap_io import RecordingWriter
+    from replay.writer import RecordingWriter
 
     with RecordingWriter(path) as w:
         w.write_engine_config(session.cfg)
@@ -161,7 +161,7 @@ def write_session(path, session: Session) -> Session:
 def test_session_phases_are_continuous_and_read_back(engine, tmp_path):
     """The helper's edges continue across phases (counter, timer, bench time) and the file
     reads back with the same operating points and truth; no node involved."""
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     # constant-speed phases: no model runs needed for this check
     om1 = np.full(720, 250 * math.pi / 30)

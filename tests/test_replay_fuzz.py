@@ -22,7 +22,7 @@ from monitor.acquisition.events import Problem
 from monitor.engine.config import EngineConfig
 from monitor.signal.types import EdgeBatch, OperatingPoint
 from replay import RecordingFormatError, RecordingWriter, read_recording
-from replay.mcap_io import MAGIC
+from replay.format import MAGIC
 
 FUZZ = settings(max_examples=60, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

@@ -9,7 +9,8 @@ from monitor.acquisition.events import Source, TruthMessage
 from monitor.acquisition.testsignal import constant_speed_batches
 from monitor.engine.config import default_engine
 from monitor.signal.types import EdgeBatch, OperatingPoint
-from replay.mcap_io import RecordingReader, RecordingWriter
+from replay.reader import RecordingReader
+from replay.writer import RecordingWriter
 
 
 def _write(path, n_edges=2000):

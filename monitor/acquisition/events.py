@@ -3,7 +3,7 @@
 A source (python-can's idea of one abstract bus with thin adapters) is an iterable of
 :data:`Event` s with a ``close()``: the live CAN source
 (:class:`monitor.acquisition.can_source.CanEdgeSource`), a recording
-(:class:`replay.mcap_io.RecordingReader`), DAQ files (:class:`monitor.daq_import.DaqSource`)
+(:class:`replay.reader.RecordingReader`), DAQ files (:class:`monitor.daq_import.DaqSource`)
 or any iterable of events the node is given. Data events are the shared types of
 :mod:`monitor.signal.types` (``EdgeBatch``, ``OperatingPoint``, ``PressureCycle``) and the
 engine (``EngineConfig``, first, where the source knows it); the bench's ``/truth/``

@@ -1,7 +1,7 @@
 """Where bench events go: an MCAP recording (``crank-monitor/1``) or a live python-can bus.
 
 :func:`write_recording` puts every event of :func:`monitor.bench.runner.run_session` on its
-topic of docs/recording-format.md through :class:`replay.mcap_io.RecordingWriter`: edges on
+topic of docs/recording-format.md through :class:`replay.writer.RecordingWriter`: edges on
 ``/crank/edges`` (or, with ``can_frames=True``, as ``CrankEdge`` frames on ``/can/frames``),
 operating points, pressure cycles and ``/truth/...``.
 
@@ -27,7 +27,7 @@ from ..signal.types import EdgeBatch, OperatingPoint, PressureCycle
 def write_recording(path: str | os.PathLike, events: Iterable, *, can_frames: bool = False,
                     compression: str = "zstd", on_event: Callable[[object], None] | None = None) -> dict:
     """Write ``events`` to ``path``; returns counts per kind. The file is finished even on an exception."""
-    from replay.mcap_io import RecordingWriter
+    from replay.writer import RecordingWriter
 
     from ..acquisition.events import TruthMessage
 

@@ -69,7 +69,7 @@ class Recorder:
     the session."""
 
     def __init__(self, path, cfg, op=None, log=None):
-        from replay.mcap_io import RecordingWriter
+        from replay.writer import RecordingWriter
 
         self.writer = RecordingWriter(path)
         self.writer.write_engine_config(cfg)

@@ -230,7 +230,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.node import Node
-    from replay.mcap_io import refuse_folder
+    from replay.reader import refuse_folder
     from replay.player import Player
 
     refuse_folder(args.recording)  # before any output is made
