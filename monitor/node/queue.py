@@ -29,13 +29,26 @@ from ..worker import WorkItem
 from .options import OVERFLOW_POLICIES, NodeError
 
 
-def _unlocked(cond: threading.Condition, fn: Callable[[], object]) -> None:
-    """Call ``fn`` with ``cond`` released (the caller holds it; it is held again after)."""
-    cond.release()
-    try:
-        fn()
-    finally:
-        cond.acquire()
+def _wait_while(cond: threading.Condition, busy: Callable[[], bool], poll: Callable[[], object] | None = None,
+                timeout_s: float | None = None) -> tuple[bool, int]:
+    """Wait on ``cond`` (held by the caller) while ``busy()``, waking every 50 ms to call
+    ``poll`` with ``cond`` released (the worker's supervisor: a dead worker is reported while
+    the caller waits for it). Returns (not busy any more, rounds waited); False on timeout."""
+    t_end = None if timeout_s is None else time.monotonic() + timeout_s
+    rounds = 0
+    while busy():
+        left = None if t_end is None else t_end - time.monotonic()
+        if left is not None and left <= 0:
+            return False, rounds
+        rounds += 1
+        cond.wait(0.05 if left is None else min(0.05, left))
+        if poll is not None:
+            cond.release()
+            try:
+                poll()
+            finally:
+                cond.acquire()
+    return True, rounds
 
 
 class BlockQueue:
@@ -68,11 +81,8 @@ class BlockQueue:
             if self._closed:
                 raise NodeError("the block queue is closed")
             if self.policy == "wait":
-                while len(self._items) >= self.capacity and not self._closed:
-                    self.waits += 1
-                    self._cond.wait(0.05)
-                    if on_wait is not None:
-                        _unlocked(self._cond, on_wait)
+                self.waits += _wait_while(self._cond, lambda: len(self._items) >= self.capacity and not self._closed,
+                                          on_wait)[1]
                 self._append(item)
                 return []
             skipped: list[WorkItem] = []
@@ -126,16 +136,8 @@ class BlockQueue:
             return items
 
     def wait_empty(self, timeout_s: float | None, poll: Callable[[], object] | None = None) -> bool:
-        t_end = None if timeout_s is None else time.monotonic() + timeout_s
         with self._cond:
-            while self._items:
-                left = None if t_end is None else t_end - time.monotonic()
-                if left is not None and left <= 0:
-                    return False
-                self._cond.wait(0.05 if left is None else min(0.05, left))
-                if poll is not None:
-                    _unlocked(self._cond, poll)
-            return True
+            return _wait_while(self._cond, lambda: bool(self._items), poll, timeout_s)[0]
 
 
 class BlockOrder:
@@ -159,10 +161,7 @@ class BlockOrder:
 
     def expect(self, index: int, poll: Callable[[], object] | None = None) -> None:
         with self._cond:
-            while self.wait and len(self._slots) >= self.capacity:
-                self._cond.wait(0.05)
-                if poll is not None:
-                    _unlocked(self._cond, poll)
+            _wait_while(self._cond, lambda: self.wait and len(self._slots) >= self.capacity, poll)
             self._slots.append([int(index), None])
         self._release(keep=None if self.wait else self.capacity)
 
