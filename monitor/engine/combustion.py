@@ -109,13 +109,49 @@ def wiebe_rate_per_deg(theta_deg: float, soc_deg: float, duration_deg: float, fo
            analysis of the instantaneous crankshaft angular speed", Thermal Science,
            DOI 10.2298/TSCI120907006P (the Wiebe law as used there).
     """
+    return wiebe_mfb_rate(theta_deg, soc_deg, duration_deg, form_factor, wiebe_a)[1]
+
+
+@njit(cache=True, nogil=True)
+def wiebe_mfb_rate(theta_deg: float, soc_deg: float, duration_deg: float, form_factor: float,
+                   wiebe_a: float) -> tuple[float, float]:
+    """Mass fraction burned and its rate together (one power, one exponential), as the cycle
+    model's right-hand side needs them at every step; zero before SOC, frozen at y = 1 after
+    SOC + duration (as :func:`wiebe_mfb`).
+
+    x_b = 1 - exp(-a y^(m+1)), dx_b/dtheta = a (m + 1) / duration y^m exp(-a y^(m+1)).
+
+    Parameters
+    ----------
+    theta_deg : float
+        Crank angle, in degrees.
+    soc_deg : float
+        Start of combustion, in crank-angle degrees (same reference as ``theta_deg``).
+    duration_deg : float
+        Combustion duration from start to end, in crank-angle degrees.
+    form_factor : float
+        Wiebe form factor m (dimensionless).
+    wiebe_a : float
+        Wiebe efficiency parameter a (dimensionless).
+
+    Returns
+    -------
+    tuple of float
+        (x_b (dimensionless), burn rate in fraction of the charge per crank-angle degree);
+        (0, 0) before SOC, (1 - exp(-a), 0) from SOC + duration on.
+
+    References
+    ----------
+    .. [1] I. I. Wiebe (Vibe), 1962, the Wiebe burn law, as given in Heywood 1988, ch. 9.
+    """
     if theta_deg <= soc_deg:
-        return 0.0
+        return 0.0, 0.0
     y = (theta_deg - soc_deg) / duration_deg
     if y >= 1.0:
-        return 0.0
+        return 1.0 - math.exp(-wiebe_a), 0.0
     ym = y**form_factor
-    return wiebe_a * (form_factor + 1.0) / duration_deg * ym * math.exp(-wiebe_a * ym * y)
+    e = math.exp(-wiebe_a * ym * y)
+    return 1.0 - e, wiebe_a * (form_factor + 1.0) / duration_deg * ym * e
 
 
 def wiebe_mfb_array(theta_deg: np.ndarray, soc_deg: float, duration_deg: float, form_factor: float,
@@ -288,6 +324,48 @@ def laminar_speed_ratio(lambda_: float) -> float:
     if s <= 1.0:  # outside the flammability range of the fit
         s = 1.0
     return s / s_l(1.0)
+
+
+def wiebe_start_values(speed_rpm: float, mean_piston_speed_m_s: float, ignition_deg_btdc: float,
+                       residual_fraction: float, lambda_: float, residual_coeff: float,
+                       form_factor: float | None = None, duration_deg: float | None = None) -> tuple[float, float]:
+    """Wiebe form factor and duration from the correlations where they are not given: m from
+    :func:`bonatesta_form_factor` (ignition advance clipped at 0), then the duration from
+    :func:`lindstrom_duration_deg` with that m.
+
+    Parameters
+    ----------
+    speed_rpm : float
+        Engine speed, in revolutions per minute.
+    mean_piston_speed_m_s : float
+        Mean piston speed, in m/s.
+    ignition_deg_btdc : float
+        Ignition advance, in crank-angle degrees before TDC.
+    residual_fraction : float
+        Residual gas mass fraction (dimensionless).
+    lambda_ : float
+        Air-fuel equivalence ratio (dimensionless).
+    residual_coeff : float
+        The Bonatesta residual coefficient (``model.bonatesta_residual_coeff``).
+    form_factor, duration_deg : float or None, optional
+        Given values (None: from the correlation).
+
+    Returns
+    -------
+    tuple of float
+        (form factor m (dimensionless), duration in crank-angle degrees).
+
+    References
+    ----------
+    .. [1] F. Bonatesta, B. Waters, P. J. Shayler, "Burn angles and form factors for Wiebe
+           function fits to mass fraction burned curves of a spark ignition engine with a
+           variable valve timing strategy", Int. J. Engine Res. 11, 2010.
+    .. [2] F. Lindström et al., SAE 2005-01-2106, 2005.
+    """
+    m = form_factor if form_factor is not None else bonatesta_form_factor(
+        mean_piston_speed_m_s, max(ignition_deg_btdc, 0.0), residual_fraction, residual_coeff)
+    d = duration_deg if duration_deg is not None else lindstrom_duration_deg(speed_rpm, m, lambda_)
+    return m, d
 
 
 def lindstrom_duration_deg(speed_rpm: float, form_factor: float, lambda_: float = 1.0) -> float:

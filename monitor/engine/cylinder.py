@@ -163,16 +163,12 @@ def _deriv_closed(par, meta, fresh, prods, burned, theta, y, dy, p_guess):
     # ---- combustion: mass from unburned to burned zone ----
     dm_burn = 0.0
     if par[P_COMBUST] > 0.0 and theta > par[P_SOC]:
-        yb = (theta - par[P_SOC]) / par[P_DUR]
-        if yb < 1.0:
-            ym = yb ** par[P_M]
-            xb = 1.0 - math.exp(-par[P_A] * ym * yb)
-            rate = par[P_A] * (par[P_M] + 1.0) / par[P_DUR] * ym * math.exp(-par[P_A] * ym * yb)
-            # P_COMBUST holds the combustion efficiency eta: eta x_b of the charge burns
-            eta = par[P_COMBUST]
-            dm_burn = mu * eta * rate / (1.0 - eta * xb) if eta * xb < 1.0 else 0.0
-            if not two:
-                dm_burn = 0.0  # the burned zone is created by the caller at y0
+        xb, rate = comb.wiebe_mfb_rate(theta, par[P_SOC], par[P_DUR], par[P_M], par[P_A])
+        # P_COMBUST holds the combustion efficiency eta: eta x_b of the charge burns
+        eta = par[P_COMBUST]
+        dm_burn = mu * eta * rate / (1.0 - eta * xb) if eta * xb < 1.0 else 0.0
+        if not two:
+            dm_burn = 0.0  # the burned zone is created by the caller at y0
     # ---- blow-by (leaves at the state of the zone it comes from) ----
     bb_from_u = mu > 0.02 * m_tot or not two
     dm_bb = 0.0
@@ -406,9 +402,8 @@ def _run(par, meta, fresh, prods, burned, y0, theta0, dth, n_steps, rec_every, e
             closed = False
         # start of the burned zone: first step where the Wiebe argument exceeds y0
         if closed and par[P_COMBUST] > 0.0 and y[S_MB] == 0.0 and th > par[P_SOC]:
-            yb = (th - par[P_SOC]) / par[P_DUR]
-            if yb >= par[P_Y0]:
-                xb = 1.0 - math.exp(-par[P_A] * yb ** (par[P_M] + 1.0))
+            if (th - par[P_SOC]) / par[P_DUR] >= par[P_Y0]:
+                xb = comb.wiebe_mfb(th, par[P_SOC], par[P_DUR], par[P_M], par[P_A])
                 mu, tu, xr = y[S_MU], y[S_TU], y[S_XR]
                 uu, cvu, ru, _d = _unburned(meta, fresh, prods, tu, xr)
                 mlump = mu * par[P_COMBUST] * xb
@@ -728,13 +723,9 @@ class CycleModel:
         md = self.cfg.model
         if not inp.fired:  # no combustion: the Wiebe values are unused placeholders
             return 0.0, 60.0, 2.0
-        m = inp.form_factor
-        if m is None:
-            m = comb.bonatesta_form_factor(geom.mean_piston_speed_m_s(inp.speed_rpm), max(inp.ignition_deg_btdc, 0.0),
-                                           min(residual_fraction, 0.4), md.bonatesta_residual_coeff)
-        dur = inp.duration_deg
-        if dur is None:
-            dur = comb.lindstrom_duration_deg(inp.speed_rpm, m, inp.lambda_)
+        m, dur = comb.wiebe_start_values(inp.speed_rpm, geom.mean_piston_speed_m_s(inp.speed_rpm), inp.ignition_deg_btdc,
+                                         min(residual_fraction, 0.4), inp.lambda_, md.bonatesta_residual_coeff,
+                                         inp.form_factor, inp.duration_deg)
         soc = inp.soc_deg_atdc if inp.soc_deg_atdc is not None else -inp.ignition_deg_btdc + md.ignition_delay_deg
         return soc, dur, m
 

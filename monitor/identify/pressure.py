@@ -29,7 +29,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize_scalar
 
-from ..engine.combustion import bonatesta_form_factor, lindstrom_duration_deg
+from ..engine.combustion import wiebe_start_values
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
 from ..engine.geometry import Geometry, volume_array
@@ -101,11 +101,9 @@ def calibrate_motored(cfg: EngineConfig, trace: PressureTrace, inputs: CycleInpu
 
 def fired_start_values(cfg: EngineConfig, inputs: CycleInputs, residual_fraction: float = 0.05) -> tuple[float, float]:
     geom = Geometry.from_config(cfg, inputs.compression_ratio)
-    m = inputs.form_factor or bonatesta_form_factor(geom.mean_piston_speed_m_s(inputs.speed_rpm),
-                                                    max(inputs.ignition_deg_btdc, 0.0), residual_fraction,
-                                                    cfg.model.bonatesta_residual_coeff)
-    d = inputs.duration_deg or lindstrom_duration_deg(inputs.speed_rpm, m, inputs.lambda_)
-    return m, d
+    return wiebe_start_values(inputs.speed_rpm, geom.mean_piston_speed_m_s(inputs.speed_rpm), inputs.ignition_deg_btdc,
+                              residual_fraction, inputs.lambda_, cfg.model.bonatesta_residual_coeff,
+                              inputs.form_factor, inputs.duration_deg)
 
 
 @dataclass
