@@ -62,7 +62,8 @@ def _order_amplitudes(v: np.ndarray, orders=(2, 4, 6, 8)) -> dict:
 
 
 def _steady(cfg, events, sig, wheel=None):
-    from monitor.analysis import block_average, identification_block, segment_events
+    from monitor.analysis import segment_events
+    from monitor.segment import block_average, identification_block
 
     segs, _ = segment_events(cfg, events, sig, wheel=wheel)
     s = max([s for s in segs if s.mode == "fired" and s.blocks], key=lambda s: len(s.blocks))

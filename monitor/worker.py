@@ -223,7 +223,7 @@ class WorkItem:
         Means are cycle-weighted; the scatter is the pooled standard deviation of all
         cycles (within-block variances plus the spread of the block means); the mean
         speed is the harmonic (cycle-time) mean; the smoothing parameter is the
-        cycle-weighted mean of the two (as ``analysis.Segment.mean_omega``).
+        cycle-weighted mean of the two (as ``segment.Segment.mean_omega``).
         """
         na, nb = self.cycles_used, other.cycles_used
         n = na + nb
@@ -279,7 +279,7 @@ def fired_reference_ripple(cfg: EngineConfig, op: OperatingPoint | None, speed_r
                            compression_ratio: float) -> np.ndarray:
     """Relative speed ripple (720) the nominal fired model (correlation start values)
     predicts: what the chain removes before it learns the wheel while firing (the engine's
-    low even orders are then left out of the estimate, ``analysis.FIRED_UNLEARNED_ORDERS``)."""
+    low even orders are then left out of the estimate, ``segment.FIRED_UNLEARNED_ORDERS``)."""
     from .identify.pressure import fired_start_values
 
     c = cfg.replace(engine={"compression_ratio": float(compression_ratio)})

@@ -56,7 +56,7 @@ def test_the_records_of_one_load_point_are_one_phase_and_diagnosable(tmp_path):
 def test_merge_same_operating_points_only_merges_one_point():
     import numpy as np
 
-    from monitor.analysis import Segment, merge_same_operating_points
+    from monitor.segment import Segment, merge_same_operating_points
     from monitor.signal.types import OperatingPoint
 
     class B:  # the block fields the merge reads

@@ -1,4 +1,4 @@
-"""What identification sees of a fired block (``monitor.analysis.identification_block``):
+"""What identification sees of a fired block (``monitor.segment.identification_block``):
 misfiring cycles left out, a speed drift inside the block removed, a clean block unchanged.
 
 Synthetic cycles (a 4-cylinder firing ripple, white noise) for the rules; a bench recording
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from monitor.analysis import DRIFT_REL, identification_block
+from monitor.segment import DRIFT_REL, identification_block
 from monitor.signal.chain import AveragedCycle
 from monitor.signal.smoothing import periodic_smoothing_spline
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor.analysis import (FIRED_UNLEARNED_ORDERS, MIN_BLOCK_CYCLES, NothingIdentifiable, analyze_recording,
-                              learn_wheel_errors, segment_events)
+from monitor.analysis import NothingIdentifiable, analyze_recording, learn_wheel_errors, segment_events
+from monitor.segment import FIRED_UNLEARNED_ORDERS, MIN_BLOCK_CYCLES
 from monitor.bench.output import write_recording
 from monitor.bench.runner import VirtualBench, run_session
 from monitor.bench.session import standard_session
@@ -72,7 +72,7 @@ def test_chain_flush_closes_a_short_block_and_drops_fewer_than_the_minimum(cfg, 
 def test_compression_ratio_from_three_cranking_cycles(cfg, tmp_path):
     # issue 15 short data: 1.5 s of cranking at 250 rpm (3 cycles) leaves one complete cycle
     # after sync and cam phase; it was dropped (a block needed 2), the declared CR kept
-    from monitor.analysis import MIN_CRANKING_BLOCK_CYCLES
+    from monitor.segment import MIN_CRANKING_BLOCK_CYCLES
 
     spec = standard_session(fired=[(3000.0, 1.0e5)], seconds=2.0, cranking_rpm=250.0, cranking_cycles=3)
     path = tmp_path / "crank3.mcap"
@@ -117,7 +117,7 @@ def test_top_level_result_is_the_steady_segment_with_mfb_angles(cfg, short_crank
 
 
 def test_the_speed_fit_uses_the_measured_load_torque(cfg):
-    from monitor.analysis import block_average, identification_block
+    from monitor.segment import block_average, identification_block
     from monitor.identify.measurement import MeasurementOperator
     from monitor.identify.speed import fit_speed
 
@@ -168,7 +168,7 @@ def test_wheel_learned_while_firing_without_a_motored_phase(cfg, short_cranking_
 
 
 def test_unlearned_wheel_orders_widen_the_mfb50_uncertainty(cfg, short_cranking_events):
-    from monitor.analysis import block_average, identification_block
+    from monitor.segment import block_average, identification_block
     from monitor.identify.measurement import MeasurementOperator
     from monitor.identify.speed import SpeedFitOptions, fit_speed
 
@@ -186,7 +186,7 @@ def test_unlearned_wheel_orders_widen_the_mfb50_uncertainty(cfg, short_cranking_
 
 
 def test_wheel_orders_fitted_with_the_combustion(cfg, short_cranking_events):
-    from monitor.analysis import block_average, identification_block
+    from monitor.segment import block_average, identification_block
     from monitor.identify.measurement import MeasurementOperator
     from monitor.identify.speed import SpeedFitOptions, fit_speed
 

@@ -82,14 +82,14 @@ class SpeedFitOptions:
     warm_stop_stderr: float | None = 0.02
     # revolution orders of a wheel error fitted with the combustion parameters (cos and sin
     # amplitude of the relative speed error each): the orders the wheel learning left out
-    # (``analysis.FIRED_UNLEARNED_ORDERS`` when learned while firing). Their covariance with
+    # (``segment.FIRED_UNLEARNED_ORDERS`` when learned while firing). Their covariance with
     # the combustion parameters is in the standard errors.
     wheel_orders: tuple[int, ...] = ()
     # bound of each wheel coefficient: a tooth-position error of this amplitude [deg] at
     # that order (relative speed error q x amplitude in rad)
     wheel_max_deg: float = 0.2
     # revolution orders of the wheel error left uncorrected and not fitted (learned while
-    # firing, ``analysis.FIRED_UNLEARNED_ORDERS``): a normal wheel's error there, of
+    # firing, ``segment.FIRED_UNLEARNED_ORDERS``): a normal wheel's error there, of
     # ``wheel_order_sigma_deg`` per cos/sin coefficient (0.04 deg rms tooth error spread
     # over the 29 orders of a 60-2 wheel: 0.04 / sqrt(29)), is propagated through the fit into
     # ``<param>_stderr_wheel`` and the total ``mfb50_deg_atdc_stderr``

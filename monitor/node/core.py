@@ -8,6 +8,7 @@ from collections.abc import Callable, Iterable
 
 from ..acquisition.events import Problem
 from ..engine.config import EngineConfig, default_engine
+from ..segment import _CHAIN_DAMAGE
 from ..signal.chain import SignalChain
 from ..signal.types import EdgeBatch, OperatingPoint, PressureCycle
 from ..worker import Identifier, SessionMemory, Worker, WorkItem
@@ -184,8 +185,6 @@ class Node(OperatingPoints, WheelLearning, DiagnosisScheduler, SinkFanout):
         """A data-quality event when the edges of a batch were lost, repaired or dropped
         (counter jumps and restarts, lost edges, sync losses, duplicates, stale or invalid
         edges): the counters alone do not say when it happened."""
-        from ..analysis import _CHAIN_DAMAGE
-
         st = self.chain.stats
         now = {k: int(getattr(st, k)) for k in _CHAIN_DAMAGE}
         last = self._chain_damage_seen

@@ -16,6 +16,8 @@ import time
 import numpy as np
 
 from ..acquisition.events import Problem, loses_operating_points
+from ..segment import (MIN_BLOCK_CYCLES, STEADY_SPEED_SPREAD, _min_cycles, identification_block, is_steady,
+                       operating_point_after_loss)
 from ..signal.chain import AveragedCycle
 from ..signal.types import OperatingPoint
 from ..worker import WorkItem
@@ -64,8 +66,6 @@ class OperatingPoints:
         has (a short block from MIN_BLOCK_CYCLES cycles, a cranking one from one complete
         cycle, as ``monitor identify`` does), so no block straddles a change or a loss.
         Returns the number of blocks closed."""
-        from ..analysis import MIN_BLOCK_CYCLES, _min_cycles
-
         least = _min_cycles(self.op, MIN_BLOCK_CYCLES) if self.op is not None else MIN_BLOCK_CYCLES
         blocks = self.chain.flush(least, int(log_time_ns or 0))
         for blk in blocks:
@@ -76,7 +76,6 @@ class OperatingPoints:
         """The operating point of the first block after lost data, from the block itself: the
         same mode at about the same speed keeps the operating point before the loss; another
         becomes a new one with the inferred mode and the measured speed only (flagged)."""
-        from ..analysis import operating_point_after_loss
         from ..signal.oplabel import infer_mode
 
         why, self._after_loss = self._after_loss, None
@@ -114,8 +113,6 @@ class OperatingPoints:
         fit_blk = blk
         if mode == "fired":
             # identification sees the burning cycles only (the diagnosis gets the block as it came)
-            from ..analysis import identification_block
-
             fit_blk, mis = identification_block(self.cfg, blk, self.chain.options.smoothing)
             if mis is not None and mis["count"]:
                 with self._lock:
@@ -153,7 +150,5 @@ class OperatingPoints:
             self._diag_collect(blk, item)
 
     def _steady(self, blk: AveragedCycle) -> bool:
-        from ..analysis import STEADY_SPEED_SPREAD, is_steady
-
         spread = self.options.max_speed_spread_rel
         return is_steady(blk, STEADY_SPEED_SPREAD if spread is None else spread)

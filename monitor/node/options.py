@@ -5,11 +5,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+from ..errors import MonitorError
 from ..results import BlockResult, DiagnosisResult
 from ..signal.chain import AveragedCycle, SignalOptions
 from ..signal.types import OperatingPoint
 from ..worker import IdentifyOptions, WorkItem
-from ..errors import MonitorError
 
 OVERFLOW_POLICIES = ("merge", "wait")
 
@@ -30,9 +30,9 @@ class NodeOptions:
     operating point. ``cranking_max_rpm``: without an operating point, blocks slower than this
     are cranking. No block straddles an operating-point change: at each one the block in
     progress is closed with its cycles (``SignalChain.flush``; fewer than
-    ``analysis.MIN_BLOCK_CYCLES`` are dropped and counted in ``cycles_dropped_at_changes``).
+    ``segment.MIN_BLOCK_CYCLES`` are dropped and counted in ``cycles_dropped_at_changes``).
     ``max_speed_spread_rel``: skip blocks whose mean speed trends by more than this
-    fraction (first vs last quarter of its cycles, :func:`monitor.analysis.is_steady`: a
+    fraction (first vs last quarter of its cycles, :func:`monitor.segment.is_steady`: a
     speed ramp; the models assume a periodic steady state, a single misfire is no trend);
     None keeps them. ``learn_wheel``: learn tooth-pitch and run-out errors
     online in the phases of ``learn_wheel_modes`` (motored: the compression ratio of an
@@ -42,7 +42,7 @@ class NodeOptions:
     phase before it, the first steady fired phase learns the wheel against the nominal fired
     model's ripple (:func:`~monitor.worker.fired_reference_ripple`) for
     ``fired_learn_revolutions`` revolutions; the estimate is applied without the revolution
-    orders ``analysis.FIRED_UNLEARNED_ORDERS`` (as ``monitor identify`` does). ``speed_trace``: log the raw per-tooth speed to the sinks in batches of
+    orders ``segment.FIRED_UNLEARNED_ORDERS`` (as ``monitor identify`` does). ``speed_trace``: log the raw per-tooth speed to the sinks in batches of
     ``speed_trace_batch`` samples. ``identify``: worker options. ``drain_timeout_s``: how long
     :meth:`Node.close` waits for the worker to finish the queue (and for a running diagnosis).
     ``diagnose_every_blocks``: run the diagnosis (:mod:`monitor.diagnose.online`) each time the

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from ..segment import FIRED_UNLEARNED_ORDERS, filter_engine_orders
 from ..signal.chain import AveragedCycle
 from ..signal.types import OperatingPoint
 
@@ -122,8 +123,6 @@ class WheelLearning:
         ch.set_learning(False)
         ch.set_reference_ripple(None)
         if self._fired_learning is not None:
-            from ..analysis import FIRED_UNLEARNED_ORDERS, filter_engine_orders
-
             self._fired_learning = None
             ch.defer_correction(False)
             est = ch.wheel_estimate()
