@@ -44,7 +44,7 @@ CR_TOL_REL = 0.005
 CF_TOL_REL = 0.10
 
 # hidden effect (TRUTH.json cases[...]["effect"]) -> the diagnosis cause it should be named
-# (monitor/diagnose/engine.py CAUSES)
+# (monitor/diagnose/diagnoser.py CAUSES)
 EFFECT_CAUSE = {
     "null": "none", "none": "none", "null_partload": "none",
     "friction": "friction", "heat_transfer": "heat_transfer", "misfire": "misfire",

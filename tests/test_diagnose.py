@@ -27,7 +27,7 @@ def test_a_level_trend_through_a_block_is_taken_out_of_its_mean_cycle():
     mean is the ripple at the mean level, to the noise."""
     import dataclasses
 
-    from monitor.diagnose.engine import level_trend_removed
+    from monitor.diagnose.diagnoser import level_trend_removed
 
     @dataclasses.dataclass
     class Blk:
@@ -160,7 +160,7 @@ def test_hidden_effect_default_set(tmp_path, cause):
         best = res["findings"][0]
         assert best["residual_rms_after_rad_s"] < best["residual_rms_before_rad_s"]
     assert set(res) >= {"findings", "verdict", "verdict_alternatives"}
-    from monitor.diagnose.engine import ALTERNATIVE_CHI2
+    from monitor.diagnose.diagnoser import ALTERNATIVE_CHI2
 
     acc = {f["cause"] for f in res["findings"] if f["accepted"]}
     for a in res["verdict_alternatives"]:  # accepted, and within the chi2 margin of the verdict
@@ -309,7 +309,7 @@ def test_pressure_channel_evidence_of_a_misfire(tmp_path):
 
 
 def test_cylinder_spread_of_a_finding():
-    from monitor.diagnose.engine import IMBALANCE_MIN_SPREAD_REL, _cylinder_spread
+    from monitor.diagnose.causes.imbalance import IMBALANCE_MIN_SPREAD_REL, _cylinder_spread
 
     p = {f"form_factor_{k}": v for k, v in zip(range(1, 5), (3.0, 3.0, 3.0, 3.0))}
     p |= {f"duration_deg_{k}": v for k, v in zip(range(1, 5), (80.0, 88.0, 80.0, 88.0))}

@@ -19,7 +19,7 @@ import types
 import numpy as np
 import pytest
 
-from monitor.diagnose.engine import CAUSES
+from monitor.diagnose.diagnoser import CAUSES
 from monitor.node import Node, NodeError, NodeHooks, NodeOptions
 from monitor.results import DiagnosisResult
 from monitor.sinks.base import Sink, SinkError, validate_diagnosis
@@ -147,7 +147,7 @@ def test_block_records_are_the_same_with_and_without_diagnosis(on_run, off_run):
 
 
 def test_a_failing_diagnosis_is_reported_and_the_node_goes_on(off_run, tmp_path, monkeypatch):
-    from monitor.diagnose import engine
+    from monitor.diagnose import diagnoser as engine
     from monitor.sinks.headless import read_diagnoses, read_events, read_rows
 
     calls = []

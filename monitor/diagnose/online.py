@@ -1,4 +1,4 @@
-"""The node's periodic diagnosis: the batch diagnosis (:mod:`monitor.diagnose.engine`) on the
+"""The node's periodic diagnosis: the batch diagnosis (:mod:`monitor.diagnose.diagnoser`) on the
 latest blocks of a steady fired operating point, in a thread of its own.
 
 The node (:class:`monitor.node.Node`) collects the averaged blocks the signal chain hands
@@ -13,7 +13,7 @@ due while another runs is refused and counted by the node. Any exception becomes
 :class:`~monitor.results.DiagnosisResult` with ``status="failed"``.
 
 The fired blocks are split into halves A/B (even/odd blocks) by
-:func:`~monitor.diagnose.engine.diagnose_segments`, exactly as for a recording; the cranking
+:func:`~monitor.diagnose.diagnoser.diagnose_segments`, exactly as for a recording; the cranking
 phase gives the compression ratio test; the wheel mode is ``"chain"`` (the node's blocks
 come wheel-corrected once it has learned the wheel in a motored phase; ``wheel_learned`` is
 False when any fired block was not corrected, so wheel causes are ranked first then). A
@@ -71,15 +71,15 @@ def diagnose_blocks(s: DiagnosisSnapshot) -> dict:
     diagnose`` does for a recording; the uncorrected fired trace is reconstructed from the
     corrected blocks, :func:`uncorrected_blocks`)."""
     from ..analysis import Segment
-    from . import engine
+    from .diagnoser import diagnose_segments
     from .run import learned_wheel_finding
 
     fired = Segment(s.fired_op or OperatingPoint(mode="fired"), blocks=list(s.fired))
     crank = Segment(s.cranking_op or OperatingPoint(mode="cranking"), blocks=list(s.cranking)) if s.cranking else None
     mot = Segment(s.motored_op or OperatingPoint(mode="motored"), blocks=list(s.motored)) \
         if len(s.motored) >= 2 else None
-    res = engine.diagnose_segments(s.cfg, fired, crank, mot, wheel_mode="chain", wheel_learned=s.wheel_learned,
-                                   wheel_reference_cr=s.wheel_reference_cr)
+    res = diagnose_segments(s.cfg, fired, crank, mot, wheel_mode="chain", wheel_learned=s.wheel_learned,
+                            wheel_reference_cr=s.wheel_reference_cr)
     if s.wheel_estimate is not None and s.wheel_learned:
         raw = Segment(fired.op, blocks=uncorrected_blocks(s.cfg, s.fired, s.wheel_estimate))
         learned_wheel_finding(s.cfg, res, s.wheel_estimate, raw)

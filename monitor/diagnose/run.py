@@ -24,7 +24,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     from replay.mcap_io import read_recording
 
     from ..signal.chain import SignalOptions
-    from .engine import diagnose_segments
+    from .diagnoser import diagnose_segments
 
     t0 = time.perf_counter()
     rec = read_recording(path)
@@ -111,20 +111,21 @@ def learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
 
     import numpy as np
 
-    from . import engine as E
+    from . import diagnoser as E
+    from .causes.wheel import DAMAGED_TOOTH_DEG, RUNOUT_MIN_REL, TOOTH_PITCH_MIN_DEG
 
     pe = np.asarray(est.pitch_error_deg, dtype=float)
-    pitch = float(np.sqrt(np.mean(pe ** 2)))
+    pitch = E.rms(pe)
     runout = float(est.runout_rel)
     runout_rms_deg = math.degrees(runout) / math.sqrt(2.0)
     # beyond a production wheel's pitch error, or one tooth far out of the pattern (damage)
     dev = np.abs(pe - np.median(pe))
     worst = int(np.argmax(dev))
-    rp = max(pitch / E.TOOTH_PITCH_MIN_DEG, float(dev[worst]) / E.DAMAGED_TOOTH_DEG)
+    rp = max(pitch / TOOTH_PITCH_MIN_DEG, float(dev[worst]) / DAMAGED_TOOTH_DEG)
     # a run-out (eccentric wheel) is a dominant first order: above its limit and larger, in
     # tooth-angle rms, than the rest of the pattern; random pitch errors carry a first order
     # of their own (2/57 of their variance) that may pass the limit alone
-    rr = runout / E.RUNOUT_MIN_REL if runout_rms_deg > pitch else 0.0
+    rr = runout / RUNOUT_MIN_REL if runout_rms_deg > pitch else 0.0
     if max(rp, rr) <= 1.0 or len(fired_raw.blocks) < 2:
         return
     raw = E.base_fit_of(E.diagnosis_input(cfg, fired_raw, wheel_learned=False))
@@ -136,8 +137,8 @@ def learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
     cause = max(over, key=over.get)
     f = E.Finding(cause, float(score),
                   f"wheel learned ({est.revolutions} revolutions): pitch error {pitch:.3g} deg rms (limit of a "
-                  f"production wheel {E.TOOTH_PITCH_MIN_DEG:g}), tooth {worst} {dev[worst]:.3g} deg off the pattern "
-                  f"(damage above {E.DAMAGED_TOOTH_DEG:g}), run-out {runout:.3g} (limit {E.RUNOUT_MIN_REL:.3g})",
+                  f"production wheel {TOOTH_PITCH_MIN_DEG:g}), tooth {worst} {dev[worst]:.3g} deg off the pattern "
+                  f"(damage above {DAMAGED_TOOTH_DEG:g}), run-out {runout:.3g} (limit {RUNOUT_MIN_REL:.3g})",
                   "tooth-pitch and run-out pattern learned in the motored phase, applied to the fired data",
                   raw["rms_rad_s"], res["residual_rms_base_rad_s"], raw["parameters"],
                   res["base_parameters"] | {"tooth_rms_deg": pitch, "runout_rel": runout},
@@ -153,8 +154,7 @@ def learned_wheel_finding(cfg, res: dict, est, fired_raw) -> None:
     res["findings"].append(f)
     res["_learned_wheel"] = {"cause": cause, "extension": f["extension"], "residual_before": raw["residual"]}
     res["findings"].sort(key=lambda g: g["score"], reverse=True)
-    acc = [g for g in res["findings"] if g["accepted"]]
-    res["verdict"] = acc[0]["cause"] if acc else "none"
+    res["verdict"] = next((g["cause"] for g in res["findings"] if g["accepted"]), "none")
 
 
 from ..results import public_json  # noqa: E402,F401  (re-exported: the documented JSON of a diagnosis)

@@ -15,15 +15,17 @@ import math
 import numpy as np
 
 from ..engine.config import EngineConfig
+from ..engine.geometry import Geometry, volume_array
+
+
+def rms(r: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(r ** 2)))
 
 
 def order_spectrum(residual: np.ndarray, max_order: float = 12.0) -> dict[str, float]:
     """Amplitude (rad/s) of the residual at each half order up to ``max_order``."""
     spec = np.fft.rfft(np.asarray(residual) - np.mean(residual)) * 2 / residual.size
-    out = {}
-    for i in range(1, int(2 * max_order) + 1):
-        out[f"{i / 2:g}"] = float(abs(spec[i]))
-    return out
+    return {f"{i / 2:g}": float(abs(spec[i])) for i in range(1, int(2 * max_order) + 1)}
 
 
 def order_groups(spectrum: dict[str, float]) -> dict[str, float]:
@@ -40,13 +42,8 @@ def order_groups(spectrum: dict[str, float]) -> dict[str, float]:
 
 def window_energy(residual: np.ndarray, cfg: EngineConfig) -> list[float]:
     """Residual RMS in each cylinder's window -30..150 deg after its firing TDC."""
-    ang = np.arange(720.0)
-    out = []
-    for tdc in cfg.engine.firing_tdc_deg:
-        rel = (ang - tdc + 360.0) % 720.0 - 360.0
-        sel = (rel > -30) & (rel < 150)
-        out.append(float(np.sqrt(np.mean(residual[sel] ** 2))))
-    return out
+    rel = [(np.arange(720.0) - tdc + 360.0) % 720.0 - 360.0 for tdc in cfg.engine.firing_tdc_deg]
+    return [rms(residual[(r > -30) & (r < 150)]) for r in rel]
 
 
 def signature_text(spectrum: dict[str, float], windows: list[float]) -> str:
@@ -122,8 +119,7 @@ def load_ripple_line(cycles: np.ndarray, t_start_s: np.ndarray, speed_rpm: float
         coef, *_ = np.linalg.lstsq(A, y[mask].ravel(), rcond=None)
         return coef
 
-    even = np.zeros(c.shape[0], bool)
-    even[0::2] = True
+    even = np.arange(c.shape[0]) % 2 == 0
     odd = ~even
 
     def rss(mask, coef):
@@ -133,7 +129,6 @@ def load_ripple_line(cycles: np.ndarray, t_start_s: np.ndarray, speed_rpm: float
 
     r_o, b_o = rss(odd, fit_sin(even))
     r_e, b_e = rss(even, fit_sin(odd))
-    coef = fit_sin(np.ones(c.shape[0], bool))
     # the same line as seen by the averaged cycle: the residual above is each cycle minus the
     # mean cycle, so the line's own mean over cycles at each angle (what the average keeps of
     # it) was taken out with the mean; fitted jointly with a free mean cycle (regressors
@@ -170,20 +165,16 @@ def pressure_imep(cfg: EngineConfig, cycles) -> dict[int, np.ndarray]:
     integral of p dV over the cycle's 720 deg divided by the displacement. A sensor offset
     drops out (the integral of dV over a cycle is zero), so does the clearance volume;
     ``cycles``: ``PressureCycle`` records (1-deg windows of 720 deg)."""
-    from ..engine.geometry import Geometry
-
-    geom = Geometry.from_config(cfg)
     out: dict[int, list[float]] = {}
-    for c, imep in _cycle_imeps(cycles, geom):
+    for c, imep in _cycle_imeps(cycles, cfg):
         out.setdefault(int(c.cylinder), []).append(imep(0.0))
     return {k: np.asarray(v) for k, v in sorted(out.items())}
 
 
-def _cycle_imeps(cycles, geom):
+def _cycle_imeps(cycles, cfg: EngineConfig):
     """(cycle, imep(shift_deg)) for every complete finite 720-deg window: ``imep`` is the
     cycle's net IMEP with its angles shifted by ``shift_deg`` (0: as recorded)."""
-    from ..engine.geometry import volume_array
-
+    geom = Geometry.from_config(cfg)
     for c in cycles:
         p = np.asarray(c.pressure_pa, dtype=float)
         n = int(round(720.0 / float(c.step_deg)))
@@ -219,12 +210,9 @@ def pressure_imep_targets(cfg: EngineConfig, cycles, tdc_sigma_deg: float = PRES
     Brunt, M. F. J., Pond, C. R. (1997). Evaluation of techniques for absolute cylinder
     pressure correction. SAE 970036 (the TDC error as the dominant IMEP error).
     """
-    from ..engine.geometry import Geometry
-
-    geom = Geometry.from_config(cfg)
     h = 0.25
     per: dict[int, list[tuple[float, float]]] = {}
-    for c, imep in _cycle_imeps(cycles, geom):
+    for c, imep in _cycle_imeps(cycles, cfg):
         per.setdefault(int(c.cylinder), []).append((imep(0.0), (imep(h) - imep(-h)) / (2 * h)))
     out = {}
     for k, rows in sorted(per.items()):

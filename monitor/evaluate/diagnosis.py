@@ -151,7 +151,7 @@ def _closer(before: float, after: float):
 
 def summarize(rows: list[dict], causes=CAUSES) -> tuple[dict, list[str]]:
     """Confusion table and gain table (markdown lines) of evaluation rows."""
-    from monitor.diagnose.engine import CAUSES as NAMEABLE
+    from monitor.diagnose.diagnoser import CAUSES as NAMEABLE
 
     # every cause the diagnosis can name is a column (combustion_efficiency is nameable but not
     # drawn as a hidden effect here)

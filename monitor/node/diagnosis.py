@@ -5,7 +5,7 @@ the acquisition thread keeps references to the latest ``diagnose_max_blocks`` st
 blocks of the current operating point (a new ``op_id`` or a mean-speed jump starts afresh)
 and to those of the session's latest cranking and motored phases. Every
 ``diagnose_every_blocks`` new fired blocks it hands a snapshot to a diagnosis thread of its
-own (raised nice value), which runs :func:`monitor.diagnose.engine.diagnose_segments` on
+own (raised nice value), which runs :func:`monitor.diagnose.diagnoser.diagnose_segments` on
 it and delivers a :class:`~monitor.results.DiagnosisResult` to the sinks
 (``log_diagnosis``). The worker never waits for it; a diagnosis due while the previous one
 runs is skipped (``diagnosis.skipped_busy`` in the summary), except with

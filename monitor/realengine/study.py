@@ -17,7 +17,7 @@ Per operating point (several records of one load and fuel):
    as an ECU would know the spark timing and the manifold pressure) through the
    interval operator. Bounds are centred on the correlations (Bonatesta, Lindstrom), as
    for a bench fit.
-3. **Diagnosis** on the speed data (:class:`monitor.diagnose.engine.Diagnoser`, halves =
+3. **Diagnosis** on the speed data (:class:`monitor.diagnose.diagnoser.Diagnoser`, halves =
    even / odd cycles) with the interval operator as measurement model: named causes,
    extensions, residual before and after.
 
@@ -207,7 +207,7 @@ def diagnose_point(cfg: EngineConfig, trace: IntervalTrace, op: CycleInputs, opr
     """The diagnoser on the interval trace: halves = even / odd cycles; the measurement model
     is the interval operator; the trace's chi2 weight is that of its independent values
     (the intervals, not the 720 grid points); no torque is measured on the genset."""
-    from ..diagnose.engine import DiagnosisInput, Diagnoser
+    from ..diagnose.diagnoser import DiagnosisInput, Diagnoser
 
     i = cfg.inertia
     if i.dynamometer <= 0.0 and i.shaft <= 0.0:
