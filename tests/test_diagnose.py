@@ -328,3 +328,38 @@ def test_combustion_efficiency_is_a_candidate(tmp_path):
     best = res["findings"][0]
     assert best["parameters_after"]["combustion_efficiency"] == pytest.approx(0.92, abs=0.01)
     assert best["residual_rms_after_rad_s"] < best["residual_rms_before_rad_s"]
+
+
+def test_the_cause_registry_gives_the_catalogue_and_the_fit_order(engine):
+    """Issue 17: the causes are a registry. ``CAUSES`` keeps the catalogue's order (the
+    evaluation's confusion tables); the candidates are fitted in registration order, the
+    variants a setting excludes left out (joint mode: the wheel is in every fit; a cranking
+    phase: the compression ratio comes from there; no second mass: no shaft torsion)."""
+    from types import SimpleNamespace
+
+    from monitor.diagnose.causes import CAUSES, REGISTRY, Spec
+    from monitor.diagnose.model import Params
+
+    assert CAUSES == ("none", "torsional_flexibility", "friction", "compression_ratio", "cylinder_imbalance", "misfire",
+                      "tooth_pitch", "runout", "load_ripple", "heat_transfer", "combustion_efficiency")
+    names = [n for c in REGISTRY for n in c.names]
+    assert sorted(names) == sorted(CAUSES[1:]) and len(set(names)) == len(names)
+
+    def fitted(wheel_mode="chain", cranking=None, j2=1.0):
+        base = Spec("base", "none", ["form_factor", "duration_deg"], [2.0, 50.0], [1.0, 25.0], [5.0, 100.0],
+                    lambda x: Params(x[0], x[1]), "base")
+        dx = SimpleNamespace(base=base, base_x=np.array([2.1, 55.0]), wheel_mode=wheel_mode,
+                             d=SimpleNamespace(cfg=engine, cranking_omega=cranking),
+                             model=SimpleNamespace(j2=j2, tooth_basis=np.zeros((720, 3))))
+        specs = [s for c in REGISTRY if c.specs for s in c.specs(dx)]
+        for s in specs:  # every variant starts at the base fit, inside its box, and builds its Params
+            assert s.x0[:2] == [2.1, 55.0] and len(s.names) == len(s.x0) == len(s.lo) == len(s.hi)
+            assert all(lo <= x <= hi for x, lo, hi in zip(s.x0, s.lo, s.hi)), s.name
+            assert isinstance(s.build(np.asarray(s.x0)), Params)
+        return [s.name for s in specs]
+
+    assert fitted() == ["heat_transfer", "combustion_efficiency", "friction", "torsional_flexibility",
+                        "torsional_flexibility_crank", "cylinder_imbalance", "runout", "tooth_pitch",
+                        "compression_ratio"]
+    assert fitted("joint", cranking=np.ones(720), j2=0.0) == [
+        "heat_transfer", "combustion_efficiency", "friction", "torsional_flexibility_crank", "cylinder_imbalance"]
