@@ -29,7 +29,7 @@ from .signal.types import DataLoss, EdgeBatch, OperatingPoint, PressureCycle
 from .worker import fired_reference_ripple, inputs_from_op, wheel_reference_ripple
 from .errors import MonitorError
 from .segment import (_CHAIN_DAMAGE, FIRED_UNLEARNED_ORDERS, MIN_BLOCK_CYCLES, AnalysisError, Segment, _label_after_loss,
-                      _min_cycles, _sum_counts, block_average, filter_engine_orders, identification_block, is_steady,
+                      _min_cycles, _sum_counts, block_average, filter_engine_orders, fit_fired, identification_block, is_steady,
                       merge_same_operating_points)
 from .segment import cycle_misfire_events, drift_free_mean  # noqa: F401  (until the diagnosis imports them from segment)
 
@@ -399,7 +399,6 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
 
     from .identify.cranking import cycle_mean_speed_rpm, fit_compression_ratio
     from .identify.measurement import MeasurementOperator
-    from .identify.speed import SpeedFitOptions, fit_speed
 
     if source not in SOURCES:
         raise AnalysisError(f"source must be one of {SOURCES}, got {source!r}")
@@ -460,15 +459,15 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
             blocks = [b for b, _ in cleaned]
             wts = np.array([b.cycles_used for b in blocks], dtype=float)
             noise = float(np.sqrt(np.sum((wts * np.array([b.noise_rad_s for b in blocks])) ** 2)) / wts.sum())
-            fit = fit_speed(cfg_id, om, op, measurement=MeasurementOperator(cfg_id, lam),
-                            options=SpeedFitOptions(unlearned_wheel_orders=tuple(wheel.get("orders_not_learned", ())))
-                            if wheel.get("phase") == "fired" else None,
-                            load_torque_nm=None if mis else s.op.load_torque_nm, noise_rad_s=noise)
+            fit = fit_fired(cfg_id, om, op, MeasurementOperator(cfg_id, lam), op=s.op, noise_rad_s=noise,
+                            misfire_excluded=bool(mis), unlearned_wheel_orders=tuple(
+                                wheel.get("orders_not_learned", ())) if wheel.get("phase") == "fired" else ())
             entry["speed"] = {"cylinders": fit.cylinders, "residual_rms_rad_s": fit.residual_rms_rad_s,
                               "iterations": fit.fit.iterations, "model_evaluations": fit.fit.model_evaluations,
                               "wall_time_s": fit.fit.wall_time_s, "active_bounds": fit.fit.active_bounds,
                               "mean_speed_rpm": cycle_mean_speed_rpm(om),
-                              "noise_rad_s": float(np.mean([b.noise_rad_s for b, _ in cleaned]))}
+                              "noise_rad_s": float(np.mean([b.noise_rad_s for b, _ in cleaned])),
+                              "trace_noise_rad_s": noise, "smoothing_lambda": float(lam)}
             entry["_omega_meas"] = om
             entry["_omega_sim"] = fit.omega_sim_rad_s
             entry["start_of_combustion"] = {

@@ -69,6 +69,9 @@ class BlockResult:
     warnings: list[str] = field(default_factory=list)
     pressure_meas_pa: dict[int, np.ndarray] = field(default_factory=dict)  # cylinder -> 720 (angle_atdc_deg)
     pressure_model_pa: dict[int, np.ndarray] = field(default_factory=dict)
+    #: the load torque the fired fit held the model to: "measured" (the operating point's mean,
+    #: the paper's equation of motion) or "balanced" (the model's periodic steady state)
+    load_torque_model: str | None = None
 
     def to_rows(self) -> list[dict]:
         """Flat rows, one per cylinder (one row with cylinder 0 when no fit result exists)."""
@@ -112,7 +115,7 @@ class DiagnosisResult:
     None without one). ``block_indices``: the chain blocks of the fired phase used (oldest
     first; halves A/B are the even/odd ones); ``cranking_blocks`` / ``motored_blocks``: blocks
     of the session's latest cranking / motored phase passed along. ``verdict``: the cause
-    named (one of ``monitor.diagnose.engine.CAUSES``), None when it failed. ``findings``:
+    named (one of ``monitor.diagnose.diagnoser.CAUSES``), None when it failed. ``findings``:
     one dict per candidate cause, best score first (keys :data:`FINDING_KEYS`).
     ``wall_time_s``: the diagnosis itself; ``latency_s``: due (block arrival) -> delivered.
     ``status`` ``"failed"`` carries ``error`` (exception and where) and no findings.

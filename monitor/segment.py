@@ -415,3 +415,29 @@ def filter_engine_orders(cfg: EngineConfig, est, orders=ENGINE_ORDERS):
 #: chain counters that mean data was lost, skipped or repaired (reordered_batches: put back in order)
 _CHAIN_DAMAGE = ("lost_edges", "lost_events", "duplicates", "conflicts", "stale", "counter_restarts",
                  "sync_losses", "bad_cycles", "discarded_cycles", "invalid", "bad_cam_values", "reordered_batches")
+
+
+def fired_load_torque_nm(op: OperatingPoint | None, misfire_excluded: bool) -> float | None:
+    """The measured mean load torque a fired fit holds the model to: the operating point's
+    (the paper's equation of motion), unless misfiring cycles were taken out of the trace
+    (the measured mean holds them too); None: the load balancing the model's cycle."""
+    return None if misfire_excluded or op is None else op.load_torque_nm
+
+
+def fit_fired(cfg: EngineConfig, omega_rad_s: np.ndarray, inputs, measurement, *, op: OperatingPoint | None,
+              noise_rad_s: float, misfire_excluded: bool, unlearned_wheel_orders: tuple[int, ...] = (),
+              options=None, start=None, model=None, jacobian=None):
+    """The fired fit of one averaged trace, as both drivers run it: per-cylinder m, duration
+    and CF (:func:`monitor.identify.speed.fit_speed`) with the measured mean load torque as
+    one more residual where the operating point gives it (:func:`fired_load_torque_nm`) and
+    the wheel orders left unlearned (``unlearned_wheel_orders``: learned while firing) in
+    the standard errors. ``options``: :class:`~monitor.identify.speed.SpeedFitOptions`;
+    ``start``, ``model``, ``jacobian``: warm starts (see ``fit_speed``)."""
+    from .identify.speed import SpeedFitOptions, fit_speed
+
+    o = options or SpeedFitOptions()
+    if unlearned_wheel_orders:
+        o = replace(o, unlearned_wheel_orders=tuple(int(q) for q in unlearned_wheel_orders))
+    return fit_speed(cfg, omega_rad_s, inputs, start=start, options=o, model=model, measurement=measurement,
+                     jacobian=jacobian, load_torque_nm=fired_load_torque_nm(op, misfire_excluded),
+                     noise_rad_s=noise_rad_s)

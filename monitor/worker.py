@@ -125,6 +125,14 @@ class IdentifyOptions:
     measured load torque to the same point) keeps the warm start, the reference and the
     Jacobian; without it the first block after it is fitted from the correlations again.
     Only for blocks with an operating point from the source.
+
+    ``measured_load_torque``: hold the model to the operating point's measured mean load
+    torque (one more residual, as ``monitor identify`` does: ``segment.fit_fired``) instead
+    of the load that balances the model's cycle. Off by default: with it, a cold full fit on
+    the shipped 2000 rpm recording lands up to 0.15 standard errors of m apart for input
+    traces that differ by 6e-6 rad/s (1/4000 of the block noise; the balanced fit: 0.006),
+    so the replay speed-ups' equivalence (``tests/test_node_speed.py``, 0.1 standard errors)
+    no longer holds; the fit's convergence with the torque row is not resolved yet.
     """
 
     strategy: str = "reuse"
@@ -142,6 +150,7 @@ class IdentifyOptions:
     linear_measurement: bool = True
     reuse_active_bounds: bool = True
     same_inputs_warm: bool = True
+    measured_load_torque: bool = False
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> None:
@@ -207,6 +216,8 @@ class WorkItem:
     flags: tuple[str, ...] = ()
     skipped_cycles: int = 0
     t_ready: float = 0.0
+    #: revolution orders the applied wheel estimate left unlearned (learned while firing)
+    unlearned_wheel_orders: tuple[int, ...] = ()
 
     @property
     def block_index(self) -> int:
@@ -240,7 +251,8 @@ class WorkItem:
             mean_speed_rpm=n / (na / self.mean_speed_rpm + nb / other.mean_speed_rpm),
             t_start_ns=self.t_start_ns, t_end_ns=other.t_end_ns,
             flags=tuple(sorted(set(self.flags) | set(other.flags))),
-            skipped_cycles=self.skipped_cycles + other.skipped_cycles, t_ready=max(self.t_ready, other.t_ready))
+            skipped_cycles=self.skipped_cycles + other.skipped_cycles, t_ready=max(self.t_ready, other.t_ready),
+            unlearned_wheel_orders=other.unlearned_wheel_orders)
 
 
 def inputs_from_op(op: OperatingPoint, speed_rpm: float | None = None) -> CycleInputs:
@@ -426,6 +438,7 @@ class _Reference:
     model: EngineModel | None = None  # the model the pressures come from (refinement runs)
     ivc_states: list = field(default_factory=list)
     steps: int = 0
+    jac_t: np.ndarray | None = None  # (n_par,) d balancing load torque / dx at x (the fit held the measured one)
 
 
 # ------------------------------------------------------------------------------------ identifier
@@ -566,7 +579,7 @@ class Identifier:
 
     def _full_fit(self, item: WorkItem, cfg_id: EngineConfig, inputs: CycleInputs, speed: float,
                   start: list[dict] | None) -> BlockResult:
-        from .identify.speed import fit_speed
+        from .segment import fit_fired
 
         t0 = time.perf_counter()
         fo = self._fit_options()
@@ -583,7 +596,10 @@ class Identifier:
             # path (one-sweep Broyden steps) then stopped in a worse point (foreign_07, the
             # first corrected block: residual 0.140 rad/s against 0.109 from the cold path)
             jac = w[3]
-        fit = fit_speed(cfg_id, item.omega_rad_s, inputs, start=start, options=fo, model=model, measurement=meas,
+        fit = fit_fired(cfg_id, item.omega_rad_s, inputs, meas, op=item.op if self.options.measured_load_torque else None,
+                        noise_rad_s=item.noise_rad_s,
+                        misfire_excluded="misfire_excluded" in item.flags,
+                        unlearned_wheel_orders=item.unlearned_wheel_orders, options=fo, start=start, model=model,
                         jacobian=jac)
         if fit.fit.jacobian is not None:
             self._warm_jac = (item.op_id, cfg_id, inputs, np.array(fit.fit.jacobian), wheel)
@@ -607,26 +623,29 @@ class Identifier:
                           residual_rms_rad_s=float(fit.residual_rms_rad_s), cylinders=cyls,
                           compression_ratio=float(cfg_id.engine.compression_ratio), iterations=fit.fit.iterations,
                           model_evaluations=fit.fit.model_evaluations, warm_start=start is not None,
-                          warnings=warnings)
+                          warnings=warnings, load_torque_model=fit.load_torque["model"])
         if self.options.strategy == "reuse":
             self._ref = self._build_reference(item, cfg_id, inputs, model, [_params(c) for c in cyls],
                                               fit.fit.lower, fit.fit.upper, float(fit.residual_rms_rad_s),
-                                              fo.share_cf, n)
+                                              fo.share_cf, n, torque=fit.load_torque["model"] == "measured")
         res.fit_wall_time_s = time.perf_counter() - t0
         return res
 
     def _build_reference(self, item: WorkItem, cfg_id: EngineConfig, inputs: CycleInputs, model,
                          per: list[CombustionParams], lower, upper,
-                         residual_rms: float, share_cf: bool, n: int) -> _Reference | None:
-        """Pressures and Jacobian at the fit's solution (structured finite differences)."""
+                         residual_rms: float, share_cf: bool, n: int, torque: bool = False) -> _Reference | None:
+        """Pressures and Jacobian at the fit's solution (structured finite differences);
+        ``torque``: also the balancing load torque's gradient (the fit held the measured one)."""
         if share_cf:  # the reuse step is written for per-cylinder CF; shared CF always gets full fits
             return None
         layout = ParamLayout(n)
         meas = self._measurement(cfg_id, item.smoothing_lambda)
         base = [model.cylinder(k, *p) for k, p in enumerate(per)]
         P = np.vstack([b.pressure_pa for b in base])
-        om0 = meas(model.crank(P).omega_rad_s)
+        c0 = model.crank(P)
+        om0 = meas(c0.omega_rad_s)
         J = np.empty((720, layout.size))
+        jt = np.empty(layout.size) if torque else None
         gi = np.empty((n, len(layout.per_cylinder)))
         gm = np.empty_like(gi)
         for j in range(layout.size):
@@ -640,7 +659,10 @@ class Identifier:
                                         ivc_state=base[k].ivc_state)
             P2 = P.copy()
             P2[k] = r.pressure_pa
-            J[:, j] = (meas(model.crank(P2).omega_rad_s) - om0) / h
+            c2 = model.crank(P2)
+            J[:, j] = (meas(c2.omega_rad_s) - om0) / h
+            if jt is not None:
+                jt[j] = (float(c2.load_torque_nm) - float(c0.load_torque_nm)) / h
             gi[k, q] = (r.imep_net_pa - base[k].imep_net_pa) / h
             gm[k, q] = (r.mfb50_deg_atdc - base[k].mfb50_deg_atdc) / h
         return _Reference(op_id=item.op_id, cfg_id=cfg_id, inputs=inputs, crank_model=model.crank_model,
@@ -649,7 +671,7 @@ class Identifier:
                           imep_pa=np.array([b.imep_net_pa for b in base]),
                           mfb50_deg=np.array([b.mfb50_deg_atdc for b in base]), imep_grad=gi, mfb50_grad=gm,
                           residual_rms=residual_rms, block_index=item.block_index, model=model,
-                          ivc_states=[b.ivc_state for b in base])
+                          ivc_states=[b.ivc_state for b in base], jac_t=jt)
 
     def _rebase(self, ref: _Reference, speed: float) -> None:
         """Re-run the reference cylinders at a new mean speed (the Jacobian is kept)."""
@@ -665,8 +687,10 @@ class Identifier:
 
     def _reuse_step(self, item: WorkItem, ref: _Reference, speed: float, cfg_id: EngineConfig) -> BlockResult | None:
         from .dynamics.crank import simulate_crank
+        from .identify.speed import torque_weight
+        from .segment import fired_load_torque_nm
 
-        t0 = time.perf_counter()
+        t_start = time.perf_counter()
         o = self.options
         notes = []
         if abs(speed / ref.speed_rpm - 1.0) > o.speed_tol_rel:
@@ -676,29 +700,44 @@ class Identifier:
         fo = self._fit_options()
         meas = self._measurement(cfg_id, item.smoothing_lambda)
         om = np.asarray(item.omega_rad_s, dtype=float)
+        # the measured mean load torque as in the full fit (segment.fit_fired): one more row
+        t_meas = fired_load_torque_nm(item.op if o.measured_load_torque else None, "misfire_excluded" in item.flags)
+        tw = torque_weight(t_meas, item.noise_rad_s, float(getattr(meas, "lam", 0.0) or 0.0))
+        if (ref.jac_t is not None) != bool(tw):
+            self.last_refusal = "the reference fit and this block differ in the load torque they hold (measured/balanced)"
+            return None
 
         def crank(P):
-            return meas(simulate_crank(cm, P, speed, friction_model=fo.friction_model,
-                                       friction_scales=fo.friction_scales).omega_rad_s)
+            c = simulate_crank(cm, P, speed, friction_model=fo.friction_model, friction_scales=fo.friction_scales)
+            return meas(c.omega_rad_s), float(c.load_torque_nm)
+
+        def rows(r, rt):
+            """The weighted residual: the trace's rows and the load torque's (when held)."""
+            return np.concatenate([sw * r, [tw * rt]]) if tw else sw * r
 
         sw = np.sqrt(self._weights(cfg_id))
         Jw = ref.jac * sw[:, None]
+        if tw:
+            Jw = np.vstack([Jw, tw * ref.jac_t[None, :]])
         n = cfg_id.engine.cylinders
         layout = ParamLayout(n)
         limit = o.residual_growth * max(ref.residual_rms, float(item.noise_rad_s))
 
         bounded = o.reuse_active_bounds
 
-        def step(r, xb):
+        def step(r, rt, xb):
             """Gauss-Newton step from xb: least squares, or (``reuse_active_bounds``) the same
             within the box (bounded-variable least squares: what the LM's projected steps
             solve once the active set has settled)."""
             if not bounded:
-                return np.linalg.lstsq(Jw, sw * r, rcond=None)[0]
+                return np.linalg.lstsq(Jw, rows(r, rt), rcond=None)[0]
             from scipy.optimize import lsq_linear
 
             lb, ub = np.minimum(ref.lo - xb, 0.0), np.maximum(ref.hi - xb, 0.0)
-            return lsq_linear(Jw, sw * r, bounds=(lb, ub), method="bvls").x
+            return lsq_linear(Jw, rows(r, rt), bounds=(lb, ub), method="bvls").x
+
+        def t_lin(rt, dx):
+            return rt - float(ref.jac_t @ dx) if tw else 0.0
 
         def on_bounds(x) -> np.ndarray:
             eps = 1e-9 * np.maximum(np.abs(ref.lo), np.abs(ref.hi))
@@ -724,10 +763,12 @@ class Identifier:
             return None
 
         # Gauss-Newton step from the reference point (linear model about x_ref)
-        r0 = om - crank(ref.pressures)
-        dx = step(r0, ref.x)
+        om0, t0 = crank(ref.pressures)
+        r0, rt0 = om - om0, (t_meas - t0 if tw else 0.0)
+        dx = step(r0, rt0, ref.x)
         x = np.clip(ref.x + dx, ref.lo, ref.hi) if bounded else ref.x + dx
         r_lin = r0 - ref.jac @ (x - ref.x)
+        rt_lin = t_lin(rt0, x - ref.x)
         rms = float(np.sqrt(np.mean(r_lin ** 2)))
         why = refusal(x, rms)
         if why is not None:
@@ -739,10 +780,12 @@ class Identifier:
             runs = [ref.model.jac_models[k].run(p.inputs(ref.model.op), ivc_state=ref.ivc_states[k])
                     for k, p in enumerate(layout.from_vector(x))]
             P1 = np.vstack([r.pressure_pa for r in runs])
-            r1 = om - crank(P1)
-            dx1 = step(r1, x)
+            om1, t1 = crank(P1)
+            r1, rt1 = om - om1, (t_meas - t1 if tw else 0.0)
+            dx1 = step(r1, rt1, x)
             x1 = np.clip(x + dx1, ref.lo, ref.hi) if bounded else x + dx1
             r_lin1 = r1 - ref.jac @ (x1 - x)
+            rt_lin1 = t_lin(rt1, x1 - x)
             rms1 = float(np.sqrt(np.mean(r_lin1 ** 2)))
             why = refusal(x1, rms1)
             if why is not None:
@@ -751,11 +794,11 @@ class Identifier:
             base_x = x
             imep_base = np.array([r.imep_net_pa for r in runs])
             mfb_base = np.array([r.mfb50_deg_atdc for r in runs])
-            x, r_lin, rms = x1, r_lin1, rms1
+            x, r_lin, rt_lin, rms = x1, r_lin1, rt_lin1, rms1
         dx = x - base_x
         npar = x.size
-        dof = max(720 - npar, 1)
-        s2 = float(np.sum((sw * r_lin) ** 2)) / dof
+        dof = max(Jw.shape[0] - npar, 1)
+        s2 = float(np.sum(rows(r_lin, rt_lin) ** 2)) / dof
         try:
             cov = np.linalg.pinv(Jw.T @ Jw) * s2
             se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -777,7 +820,8 @@ class Identifier:
                            residual_rms_rad_s=rms, cylinders=cyls,
                            compression_ratio=float(cfg_id.engine.compression_ratio), iterations=0,
                            model_evaluations=n * o.refine_steps, warm_start=True,
-                           fit_wall_time_s=time.perf_counter() - t0, warnings=notes)
+                           fit_wall_time_s=time.perf_counter() - t_start, warnings=notes,
+                           load_torque_model="measured" if tw else "balanced")
 
 
 # ------------------------------------------------------------------------------------ worker thread

@@ -135,6 +135,15 @@ def combustion_weights(cfg: EngineConfig, emphasis: float = 4.0) -> np.ndarray:
     return w
 
 
+def torque_weight(load_torque_nm: float | None, noise_rad_s: float | None, smoothing_lambda: float) -> float:
+    """Weight of the measured mean load torque's residual row beside a trace's rows (0: no
+    row): its uncertainty (``torque_sigma_nm``) against the trace's noise per point, whose 720
+    points hold only the smoothing spline's degrees of freedom."""
+    if load_torque_nm is None or noise_rad_s is None or not noise_rad_s > 0:
+        return 0.0
+    return float(noise_rad_s) * np.sqrt(720.0 / smoothed_trace_dof(smoothing_lambda)) / torque_sigma_nm(load_torque_nm)
+
+
 def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, *,
               start: Sequence[dict] | dict | None = None, reference: dict | None = None,
               options: SpeedFitOptions | None = None, weights: np.ndarray | None = None,
@@ -210,10 +219,7 @@ def fit_speed(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, 
     sw = np.sqrt(w)
 
     meas = measurement if measurement is not None else (lambda v: v)
-    torque_w = 0.0
-    if load_torque_nm is not None and noise_rad_s is not None and noise_rad_s > 0:
-        lam = float(getattr(measurement, "lam", 0.0) or 0.0)
-        torque_w = float(noise_rad_s) * np.sqrt(720.0 / smoothed_trace_dof(lam)) / torque_sigma_nm(load_torque_nm)
+    torque_w = torque_weight(load_torque_nm, noise_rad_s, float(getattr(measurement, "lam", 0.0) or 0.0))
 
     def tail(crank_res) -> np.ndarray:
         """The measured mean load torque against the model's balancing one (0 or 1 rows)."""

@@ -130,7 +130,8 @@ class OperatingPoints:
                         noise_rad_s=float(fit_blk.noise_rad_s), smoothing_lambda=float(fit_blk.smoothing_lambda),
                         mean_speed_rpm=float(fit_blk.mean_speed_rpm),
                         t_start_ns=self.clock.to_bench(blk.t_start_ns), t_end_ns=self.clock.to_bench(blk.t_end_ns),
-                        flags=tuple(fit_blk.flags), skipped_cycles=int(blk.skipped_cycles), t_ready=now)
+                        flags=tuple(fit_blk.flags), skipped_cycles=int(blk.skipped_cycles), t_ready=now,
+                        unlearned_wheel_orders=self.unlearned_wheel_orders if mode == "fired" else ())
         if self.hooks.on_block is not None:
             self.hooks.on_block(blk, item)
         if item.mode == "fired" and "wheel_uncorrected" in item.flags and self._uncorrected_warned != self.op_id:

@@ -22,6 +22,9 @@ class WheelLearning:
         self.wheel_phases = 0
         self._wheel_reference_cr: float | None = None  # CR of the model ripple the wheel was learned against
         self._fired_learning: int | None = None  # op_id of a fired phase the wheel is being learned in
+        #: revolution orders the applied estimate left out (learned while firing): the fits
+        #: carry their possible error in the standard errors, as ``monitor identify`` does
+        self.unlearned_wheel_orders: tuple[int, ...] = ()
 
     def _wheel_new_op(self, op: OperatingPoint) -> None:
         """A new operating point: is the wheel to be learned in it?"""
@@ -112,6 +115,8 @@ class WheelLearning:
         self.wheel_phases += 1
         # the diagnosis models the learning contamination of a motored reference only
         self._wheel_reference_cr = None if fired else float(cr)
+        if not fired:
+            self.unlearned_wheel_orders = ()  # a motored phase learns every order
         self.event("info", f"wheel learning on (operating point {op_id}{', while firing' if fired else ''}): "
                    f"model ripple at {speed:.0f} rpm, compression ratio {cr:.3f}"
                    + ("" if waited else " (cranking fits still pending)"))
@@ -128,6 +133,7 @@ class WheelLearning:
             est = ch.wheel_estimate()
             if est.revolutions >= 1:
                 ch.load_wheel_estimate(filter_engine_orders(self.cfg, est, FIRED_UNLEARNED_ORDERS))
+                self.unlearned_wheel_orders = FIRED_UNLEARNED_ORDERS
                 self.event("info", f"wheel learned while firing ({est.revolutions} revolutions): revolution orders "
                            f"{list(FIRED_UNLEARNED_ORDERS)} left out (not separable from the engine's ripple)")
         st = ch.stats
