@@ -475,8 +475,7 @@ class Diagnoser:
             if before is not None and after is not None and meas.size == before.size:
                 err_b, err_a = rms(before / 1e5 - meas), rms(after / 1e5 - meas)
                 txt += f"; model IMEP off by {err_b:.2f} bar rms before, {err_a:.2f} after this extension"
-                f.parameters_after["pressure_imep_error_before_bar"] = err_b
-                f.parameters_after["pressure_imep_error_after_bar"] = err_a
+                f.parameters_after.update(pressure_imep_error_before_bar=err_b, pressure_imep_error_after_bar=err_a)
             f.evidence += txt
         return summ
 
@@ -496,7 +495,7 @@ class Diagnoser:
         total = sum(per_cyl.get(k, float(imep.mean())) for k in range(1, n + 1))
         # one cylinder's net work per cycle over 4 pi rad of crank angle
         t_gas = total * geom.displacement_m3 / (4.0 * math.pi)
-        t_gas_sigma = n * float(np.sqrt(np.mean(sig**2))) * geom.displacement_m3 / (4.0 * math.pi)
+        t_gas_sigma = n * rms(sig) * geom.displacement_m3 / (4.0 * math.pi)
         fr_meas = t_gas - float(self.d.load_torque_nm)
         fr_model = float(np.mean(self.model.crank(base_params).friction_torque_nm))
         return {"gas_torque_from_pressure_nm": t_gas, "gas_torque_from_pressure_sigma_nm": t_gas_sigma,
