@@ -20,8 +20,10 @@ from typing import Sequence
 import numpy as np
 
 from .dynamics.crank import CrankModel, simulate_crank
+from .dynamics.torque import DEFAULT_CRANKCASE_PRESSURE_PA
 from .engine.config import EngineConfig
 from .engine.cylinder import S_MU, S_TU, S_XR, CycleInputs, CycleModel, ModelOptions
+from .engine.geometry import Geometry
 from .errors import MonitorError
 
 PARAMS = ("form_factor", "duration_deg", "cf_heat")
@@ -132,6 +134,10 @@ class ParamLayout:
                         + [values[p] for p in self.shared], dtype=float)
 
 
+#: how a periodic run of :meth:`EngineModel.cylinder` (and :meth:`EngineModel.run`) starts
+WARM_STARTS = ("predicted", "last", "cold")
+
+
 class EngineModel:
     """The forward model "cylinders + crank" at one operating point: omega(per-cylinder
     :class:`CombustionParams`), with per-cylinder caches for structured Jacobians.
@@ -142,21 +148,63 @@ class EngineModel:
     each cylinder and its first-order sensitivity to the parameters. The gas-property
     tables are one set for all of them (``build_gas_tables`` caches them per fuel and
     lambda). ``op``: the operating point (its speed is the crank's mean speed).
+
+    Options (keyword only):
+
+    ``options``
+        The cycle model's :class:`ModelOptions` (default ``ModelOptions()``); ``tol_rel``,
+        when given, replaces its periodic tolerance (the diagnosis runs at 1e-7, the
+        sensitivity study at 1e-9, the speed fit at its ``model_tol_rel``).
+    ``warm_start``
+        Where a periodic run starts (:data:`WARM_STARTS`):
+
+        * ``"predicted"`` (the fits): from the cylinder's latest periodic IVC state moved by
+          its first-order sensitivity (:meth:`_predict`); the first run of a cylinder from the
+          cycle model's own last state;
+        * ``"last"``: from the cycle model's own last periodic state of the operating point
+          (speed, intake pressure, lambda, fired), whatever parameters it had;
+        * ``"cold"``: always from :meth:`cold_start`, the model's initial IVC guess, so that a
+          result is a function of its inputs only (not of what ran before).
+
+        A result differs between the three by the periodic tolerance at most.
+    ``shared_cycle_model``
+        One periodic :class:`CycleModel` for every cylinder (``models[k]`` is the same
+        object), and one cache slot: a cylinder with the parameters of another gets that
+        result, and with ``"last"`` the warm start carries from cylinder to cylinder (the
+        diagnosis and the sensitivity study, whose cylinders are alike).
+    ``friction_model``, ``friction_scales``
+        The crank's friction (``simulate_crank``); :meth:`crank` takes scales per call.
+    ``crank_mode``
+        The label of the crank results (``"fired"``, ``"motored"``, ``"cranking"``);
+        default ``"fired"`` for a fired ``op``, else ``"motored"``.
+    ``crankcase_pressure_pa``
+        The crankcase pressure the :class:`CrankModel` is built with (default 1e5 Pa).
     """
 
-    def __init__(self, cfg: EngineConfig, op: CycleInputs, *, tol_rel: float = 1e-8, jacobian_tol_rel: float = 1e-6,
-                 friction_model: str = "detailed", friction_scales: dict | None = None):
+    def __init__(self, cfg: EngineConfig, op: CycleInputs, *, options: ModelOptions | None = None,
+                 tol_rel: float | None = None, jacobian_tol_rel: float = 1e-6, friction_model: str = "detailed",
+                 friction_scales: dict | None = None, warm_start: str = "predicted",
+                 shared_cycle_model: bool = False, crank_mode: str | None = None,
+                 crankcase_pressure_pa: float = DEFAULT_CRANKCASE_PRESSURE_PA):
+        if warm_start not in WARM_STARTS:
+            raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {warm_start!r}")
         self.cfg = cfg
         self.op = op
         self.friction_model = friction_model
         self.friction_scales = friction_scales
-        mo = ModelOptions(tol_rel=tol_rel)
+        self.warm_start = warm_start
+        self.shared_cycle_model = bool(shared_cycle_model)
+        self.crank_mode = crank_mode or ("fired" if op.fired else "motored")
+        mo = options or ModelOptions()
+        if tol_rel is not None:
+            mo = replace(mo, tol_rel=tol_rel)
+        self.options = mo
         n = cfg.engine.cylinders
-        self.models = [CycleModel(cfg, mo) for _ in range(n)]
+        self.models = [CycleModel(cfg, mo)] * n if self.shared_cycle_model else [CycleModel(cfg, mo) for _ in range(n)]
         self.jac_models = [CycleModel(cfg, replace(mo, tol_rel=jacobian_tol_rel)) for _ in range(n)]
         self.closed_models = [CycleModel(cfg, replace(mo, closed_only=True)) for _ in range(n)]
         self.sweep_models = [CycleModel(cfg, replace(mo, max_cycles=1)) for _ in range(n)]
-        self.crank_model = CrankModel.build(cfg)
+        self.crank_model = CrankModel.build(cfg, crankcase_pressure_pa=crankcase_pressure_pa)
         self.n_cylinder_runs = 0
         self.n_cycles = 0  # simulated cylinder cycles (a periodic run counts all of its cycles)
         self._cache: dict[tuple, object] = {}
@@ -166,8 +214,46 @@ class EngineModel:
         # to (m, duration, CF), from the finite-difference runs of the Jacobians
         self.ivc_sensitivity: dict[int, np.ndarray] = {}
 
-    def _inputs(self, m: float, d: float, cf: float) -> CycleInputs:
-        return CombustionParams(m, d, cf).inputs(self.op)
+    def inputs(self, params: CombustionParams | None = None, *, compression_ratio: float | None = None,
+               combustion_efficiency: float | None = None, fired: bool | None = None) -> CycleInputs:
+        """The operating point with these combustion parameters (None: the operating point's),
+        compression ratio and combustion efficiency (None: the operating point's, which by
+        default are the engine file's) and ignition (``fired``; None: the operating point's)."""
+        inp = self.op if params is None else params.inputs(self.op)
+        kw = {}
+        if compression_ratio is not None:
+            kw["compression_ratio"] = compression_ratio
+        if combustion_efficiency is not None:
+            kw["combustion_efficiency"] = combustion_efficiency
+        if fired is not None:
+            kw["fired"] = fired
+        return replace(inp, **kw) if kw else inp
+
+    def cold_start(self, k: int, inp: CycleInputs) -> np.ndarray:
+        """The initial IVC state guess of ``inp`` (:meth:`CycleModel.initial_ivc_state`): where a
+        history-independent periodic run starts."""
+        inp.validate()
+        model = self.models[k]
+        return model.initial_ivc_state(inp, Geometry.from_config(self.cfg, inp.compression_ratio),
+                                       model.tables(inp.lambda_))
+
+    def run(self, k: int, inp: CycleInputs, *, start: np.ndarray | None = None):
+        """The periodic cycle of cylinder k at the inputs ``inp``, not cached: from ``start``
+        when given, else as ``warm_start`` says (``"cold"``: :meth:`cold_start`; otherwise the
+        cycle model's own last periodic state of the operating point)."""
+        if start is None and self.warm_start == "cold":
+            start = self.cold_start(k, inp)
+        self.n_cylinder_runs += 1
+        r = self.models[k].run(inp, ivc_state=start)
+        self.n_cycles += r.cycles
+        return r
+
+    def _slot(self, k: int) -> int:
+        """The cache slot of cylinder k (one for all with ``shared_cycle_model``)."""
+        return 0 if self.shared_cycle_model else k
+
+    def _inputs(self, m: float, d: float, cf: float, cr: float | None = None, eta: float | None = None) -> CycleInputs:
+        return self.inputs(CombustionParams(m, d, cf), compression_ratio=cr, combustion_efficiency=eta)
 
     def _store(self, key, r) -> None:
         if len(self._cache) > 64:
@@ -194,20 +280,35 @@ class EngineModel:
             S = self.ivc_sensitivity.setdefault(k, np.zeros((3, 3)))
             S[:, nz[0]] = (y_new[_IVC_IDX] - base.ivc_state[_IVC_IDX]) / dp[nz[0]]
 
-    def cylinder(self, k: int, m: float, d: float, cf: float):
-        """Periodic (converged) cycle of cylinder k, cached by its parameters; the periodic
-        iteration starts from the cylinder's latest IVC state, moved by the sensitivity."""
-        key = (k, m, d, cf)
+    def cylinder(self, k: int, m: float, d: float, cf: float, *, compression_ratio: float | None = None,
+                 combustion_efficiency: float | None = None):
+        """Periodic (converged) cycle of cylinder k, cached by its parameters (and the
+        compression ratio and combustion efficiency, None: the operating point's); with
+        ``warm_start="predicted"`` the periodic iteration starts from the cylinder's latest IVC
+        state, moved by the sensitivity to (m, duration, CF)."""
+        cr, eta = compression_ratio, combustion_efficiency
+        key = (self._slot(k), m, d, cf) if cr is None and eta is None else (self._slot(k), m, d, cf, cr, eta)
         p = np.array([m, d, cf])
         r = self._cache.get(key)
         if r is None:
-            self.n_cylinder_runs += 1
-            st = self._state.get(k)
+            st = self._state.get(k) if self.warm_start == "predicted" else None
             y = self._predict(k, p, *st) if st is not None else None
-            r = self.models[k].run(self._inputs(m, d, cf), ivc_state=y)
-            self.n_cycles += r.cycles
+            r = self.run(k, self._inputs(m, d, cf, cr, eta), start=y)
             self._store(key, r)
         self._state[k] = (p, r.ivc_state)
+        return r
+
+    def motored(self, k: int, *, compression_ratio: float | None = None, cf_heat: float | None = None):
+        """Periodic cycle of cylinder k with the ignition off (the operating point's intake,
+        speed and lambda), cached by the compression ratio and heat-transfer factor (None: the
+        operating point's). Starts as ``warm_start`` says ("predicted": the cycle model's last
+        motored state)."""
+        key = ("motored", self._slot(k), compression_ratio, cf_heat)
+        r = self._cache.get(key)
+        if r is None:
+            inp = self.inputs(compression_ratio=compression_ratio, fired=False)
+            r = self.run(k, inp if cf_heat is None else replace(inp, cf_heat=cf_heat))
+            self._store(key, r)
         return r
 
     def cylinder_sweep(self, k: int, m: float, d: float, cf: float):
@@ -215,7 +316,7 @@ class EngineModel:
         iteration): the trace errs by the error of the prediction (a fraction of a per
         cent of the parameter effect for steps of a few per cent); exact (and cached as
         the periodic result) when the start state already was periodic (``converged``)."""
-        key = (k, m, d, cf)
+        key = (self._slot(k), m, d, cf)
         r = self._cache.get(key)
         st = self._state.get(k)
         if r is not None or st is None:
@@ -257,7 +358,15 @@ class EngineModel:
         pr = np.vstack([r.pressure_pa for r in res])
         return self.crank(pr, res) if return_all else self.crank(pr, res).omega_rad_s
 
-    def crank(self, pressures: np.ndarray, res=None):
+    def crank(self, pressures: np.ndarray, res=None, *, friction_scales: dict | None = None, mode: str | None = None,
+              load_torque_nm: float | None = None, drive_torque_nm: float | None = None, tol: float = 1e-8,
+              max_iter: int = 50):
+        """The crank's periodic response (``simulate_crank``) to the cylinders' pressures
+        (n_cyl, 720) at the operating point's mean speed. ``friction_scales``: {group: factor}
+        for this call (None: the model's ``friction_scales``); ``mode``: the result's label
+        (None: ``crank_mode``); ``load_torque_nm``/``drive_torque_nm``, ``tol``, ``max_iter``:
+        as ``simulate_crank`` (default: the balancing load of the periodic steady state)."""
         return simulate_crank(self.crank_model, pressures, self.op.speed_rpm, friction_model=self.friction_model,
-                              friction_scales=self.friction_scales)
-
+                              friction_scales=self.friction_scales if friction_scales is None else friction_scales,
+                              mode=self.crank_mode if mode is None else mode, load_torque_nm=load_torque_nm,
+                              drive_torque_nm=drive_torque_nm, tol=tol, max_iter=max_iter)

@@ -6,6 +6,10 @@ pressure change and the relative angular-speed deviation (omega - omega_ref) / o
 over the 720 deg cycle are reported with their extremes. The crank model balances the
 load torque for the periodic steady state at the same mean speed (as on a speed-
 controlled dynamometer), so the deviation is a shape change, not a drift.
+
+The runs are those of two :class:`monitor.model.EngineModel` (fired at the reference speed,
+cranking with the ignition off), all cylinders alike on one cycle model at the periodic
+tolerance 1e-9, each variation warm-started from the previous one (``warm_start="last"``).
 """
 from __future__ import annotations
 
@@ -14,8 +18,8 @@ from dataclasses import replace
 import numpy as np
 
 from .engine.config import EngineConfig
-from .engine.cylinder import CycleInputs, CycleModel, ModelOptions
-from .dynamics.crank import CrankModel, simulate_crank
+from .engine.cylinder import CycleInputs
+from .model import CombustionParams, EngineModel
 
 REFERENCE = CycleInputs(speed_rpm=3000.0, intake_pressure_pa=1.0e5, ignition_deg_btdc=35.0, form_factor=4.03,
                         duration_deg=63.4, cf_heat=1.0)
@@ -34,18 +38,25 @@ PAPER_EXTREMES = {  # relative speed deviation extremes the paper reports (MAGNI
 }
 
 
-def _engine_run(cfg: EngineConfig, model: CycleModel, crank: CrankModel, inp: CycleInputs, mode: str):
-    r = model.run(inp)
-    pr = np.vstack([r.pressure_pa] * cfg.engine.cylinders)
-    c = simulate_crank(crank, pr, inp.speed_rpm, mode=mode)
-    return r, c
+def _engine_model(cfg: EngineConfig, op: CycleInputs, mode: str) -> EngineModel:
+    return EngineModel(cfg, op, tol_rel=1e-9, warm_start="last", shared_cycle_model=True, crank_mode=mode)
+
+
+def _engine_run(model: EngineModel, compression_ratio: float | None = None, **combustion):
+    """(cylinder cycle, crank) with every cylinder alike: the operating point's combustion
+    parameters changed by ``combustion`` (form_factor, duration_deg, cf_heat), the compression
+    ratio (None: the engine's); a motored model runs with the ignition off."""
+    if model.op.fired:
+        c = replace(CombustionParams(model.op.form_factor, model.op.duration_deg, model.op.cf_heat), **combustion)
+        r = model.cylinder(0, *c, compression_ratio=compression_ratio)
+    else:
+        r = model.motored(0, compression_ratio=compression_ratio)
+    return r, model.crank(np.vstack([r.pressure_pa] * model.cfg.engine.cylinders))
 
 
 def run_sensitivity(cfg: EngineConfig, speed_rpm: float = 3000.0, cranking_rpm: float = 250.0) -> dict:
-    ref_in = replace(REFERENCE, speed_rpm=speed_rpm)
-    model = CycleModel(cfg, ModelOptions(tol_rel=1e-9))
-    crank = CrankModel.build(cfg)
-    r0, c0 = _engine_run(cfg, model, crank, ref_in, "fired")
+    fired = _engine_model(cfg, replace(REFERENCE, speed_rpm=speed_rpm), "fired")
+    r0, c0 = _engine_run(fired)
     om0 = np.asarray(c0.omega_rad_s)
     out = {"reference": {"speed_rpm": speed_rpm, "imep_pa": r0.imep_net_pa, "pmax_pa": r0.pmax_pa,
                          "pmax_deg_atdc": r0.pmax_deg_atdc, "speed_fluctuation_pp_rel": c0.speed_fluctuation_pp,
@@ -55,10 +66,9 @@ def run_sensitivity(cfg: EngineConfig, speed_rpm: float = 3000.0, cranking_rpm: 
     for name, rels in VARIATIONS.items():
         for rel in rels:
             if name == "compression_ratio":
-                inp = replace(ref_in, compression_ratio=cr0 * (1 + rel))
+                r, c = _engine_run(fired, compression_ratio=cr0 * (1 + rel))
             else:
-                inp = replace(ref_in, **{name: getattr(ref_in, name) * (1 + rel)})
-            r, c = _engine_run(cfg, model, crank, inp, "fired")
+                r, c = _engine_run(fired, **{name: getattr(fired.op, name) * (1 + rel)})
             dev = (np.asarray(c.omega_rad_s) - om0) / om0
             dp = r.pressure_pa - r0.pressure_pa
             out["variations"].append({
@@ -67,13 +77,13 @@ def run_sensitivity(cfg: EngineConfig, speed_rpm: float = 3000.0, cranking_rpm: 
                 "speed_dev_rel": dev, "pressure_change_pa": dp, "max_abs_pressure_change_pa": float(np.abs(dp).max()),
                 "pmax_change_pa": float(r.pmax_pa - r0.pmax_pa), "imep_change_pa": float(r.imep_net_pa - r0.imep_net_pa)})
     # cranking, ignition off
-    ck = CycleInputs(speed_rpm=cranking_rpm, fired=False)
-    rc0, cc0 = _engine_run(cfg, model, crank, ck, "cranking")
+    cranking = _engine_model(cfg, CycleInputs(speed_rpm=cranking_rpm, fired=False), "cranking")
+    rc0, cc0 = _engine_run(cranking)
     omc0 = np.asarray(cc0.omega_rad_s)
     out["cranking_reference"] = {"speed_rpm": cranking_rpm, "speed_fluctuation_pp_rel": cc0.speed_fluctuation_pp,
                                  "omega_rad_s": omc0}
     for rel in (-0.04, 0.04):
-        r, c = _engine_run(cfg, model, crank, replace(ck, compression_ratio=cr0 * (1 + rel)), "cranking")
+        r, c = _engine_run(cranking, compression_ratio=cr0 * (1 + rel))
         dev = (np.asarray(c.omega_rad_s) - omc0) / omc0
         out["variations"].append({"parameter": "compression_ratio", "relative_change": rel, "mode": "cranking",
                                   "speed_dev_min_rel": float(dev.min()), "speed_dev_max_rel": float(dev.max()),

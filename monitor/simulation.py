@@ -2,7 +2,10 @@
 
 ``simulate_engine`` runs the two-zone cycle of every cylinder (identical inputs are run
 once and shared), then turns the pressures into the instantaneous crank speed with
-``monitor.dynamics``. This is the forward model that the identification fits.
+``monitor.dynamics``. A client of :class:`monitor.model.EngineModel` (the forward model the
+identification fits): every periodic cycle starts cold (``warm_start="cold"``), so a
+simulation is a function of its inputs only, whatever ran before in the process, and each
+cylinder's cycle equals the virtual bench's base cycle of the same inputs.
 """
 from __future__ import annotations
 
@@ -12,7 +15,8 @@ from typing import Sequence
 import numpy as np
 
 from .engine.config import EngineConfig
-from .engine.cylinder import CycleInputs, CycleModel, CycleResult, ModelOptions
+from .engine.cylinder import CycleInputs, CycleResult, ModelOptions
+from .model import EngineModel
 
 
 @dataclass
@@ -69,45 +73,56 @@ class EngineSimulation:
         return out
 
 
-_MODELS: dict[tuple, CycleModel] = {}
+#: ``simulate_engine``'s keywords that build the crank model; the others are ``EngineModel.crank``'s
+_CRANK_MODEL_KWARGS = ("friction_model", "friction_scales", "crankcase_pressure_pa")
 
 
-def cycle_model(cfg: EngineConfig, options: ModelOptions | None = None) -> CycleModel:
-    """A cached CycleModel per (engine, options): tables are built once per process."""
-    key = (id(cfg), options)
-    m = _MODELS.get(key)
-    if m is None or m.cfg is not cfg:
-        m = CycleModel(cfg, options)
-        _MODELS[key] = m
-    return m
+def _engine_model(cfg: EngineConfig, inputs: list[CycleInputs], options: ModelOptions | None,
+                  **model_kwargs) -> EngineModel:
+    if model_kwargs.get("crankcase_pressure_pa", 0.0) is None:  # simulate_crank's "default"
+        del model_kwargs["crankcase_pressure_pa"]
+    return EngineModel(cfg, inputs[0], options=options, warm_start="cold", crank_mode="fired", **model_kwargs)
 
 
-def simulate_cylinders(cfg: EngineConfig, inputs: CycleInputs | Sequence[CycleInputs],
-                       options: ModelOptions | None = None) -> tuple[list[CycleInputs], list[CycleResult]]:
+def _run_cylinders(model: EngineModel, inputs: list[CycleInputs]) -> list[CycleResult]:
+    done: dict[CycleInputs, CycleResult] = {}
+    results = []
+    for k, inp in enumerate(inputs):
+        if inp not in done:
+            done[inp] = model.run(k, inp)
+        results.append(done[inp])
+    return results
+
+
+def _per_cylinder(cfg: EngineConfig, inputs: CycleInputs | Sequence[CycleInputs]) -> list[CycleInputs]:
     n = cfg.engine.cylinders
     if isinstance(inputs, CycleInputs):
         inputs = [inputs] * n
     inputs = list(inputs)
     if len(inputs) != n:
         raise ValueError(f"need one CycleInputs per cylinder ({n}), got {len(inputs)}")
-    model = cycle_model(cfg, options)
-    done: dict[CycleInputs, CycleResult] = {}
-    results = []
-    for inp in inputs:
-        if inp not in done:
-            done[inp] = model.run(inp)
-        results.append(done[inp])
-    return inputs, results
+    return inputs
+
+
+def simulate_cylinders(cfg: EngineConfig, inputs: CycleInputs | Sequence[CycleInputs],
+                       options: ModelOptions | None = None) -> tuple[list[CycleInputs], list[CycleResult]]:
+    """The periodic cycle of every cylinder (``inputs``: one for all, or one per cylinder),
+    each from a cold start."""
+    inputs = _per_cylinder(cfg, inputs)
+    return inputs, _run_cylinders(_engine_model(cfg, inputs, options), inputs)
 
 
 def simulate_engine(cfg: EngineConfig, inputs: CycleInputs | Sequence[CycleInputs],
                     options: ModelOptions | None = None, *, load_torque_nm: float | None = None,
                     dynamics: bool = True, **crank_kwargs) -> EngineSimulation:
-    inputs, results = simulate_cylinders(cfg, inputs, options)
-    sim = EngineSimulation(cfg, inputs, results)
+    """Cylinders (as :func:`simulate_cylinders`) and, with ``dynamics``, the crank at the first
+    cylinder's speed: ``load_torque_nm`` None for the balancing load of the periodic steady
+    state; ``crank_kwargs`` as ``simulate_crank`` (friction_model, friction_scales,
+    crankcase_pressure_pa, drive_torque_nm, mode (default "fired"), tol, max_iter)."""
+    inputs = _per_cylinder(cfg, inputs)
+    model_kw = {k: crank_kwargs.pop(k) for k in _CRANK_MODEL_KWARGS if k in crank_kwargs}
+    model = _engine_model(cfg, inputs, options, **model_kw)
+    sim = EngineSimulation(cfg, inputs, _run_cylinders(model, inputs))
     if dynamics:
-        from .dynamics.crank import simulate_crank
-
-        sim.crank = simulate_crank(cfg, sim.pressures_pa, inputs[0].speed_rpm, load_torque_nm=load_torque_nm,
-                                   **crank_kwargs)
+        sim.crank = model.crank(sim.pressures_pa, load_torque_nm=load_torque_nm, **crank_kwargs)
     return sim

@@ -47,3 +47,15 @@ def test_longer_combustion_lowers_imep(sens):
     assert v["imep_change_pa"] < 0
     _, v = _ext(sens, "compression_ratio", 0.04)
     assert v["imep_change_pa"] > 0
+
+
+def test_output_keys(sens):
+    """The study's output (what the CLI and the plots read) keeps its keys."""
+    assert set(sens) == {"reference", "variations", "paper_extremes", "cranking_reference"}
+    assert set(sens["reference"]) == {"speed_rpm", "imep_pa", "pmax_pa", "pmax_deg_atdc", "speed_fluctuation_pp_rel",
+                                      "fmep_pa", "omega_rad_s"}
+    assert set(sens["cranking_reference"]) == {"speed_rpm", "speed_fluctuation_pp_rel", "omega_rad_s"}
+    keys = {"parameter", "relative_change", "mode", "speed_dev_min_rel", "speed_dev_max_rel", "speed_dev_rel",
+            "pressure_change_pa", "max_abs_pressure_change_pa", "pmax_change_pa", "imep_change_pa"}
+    assert all(set(v) == keys for v in sens["variations"]) and len(sens["variations"]) == 18
+    assert [v["mode"] for v in sens["variations"]].count("cranking") == 2

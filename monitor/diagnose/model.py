@@ -30,11 +30,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..dynamics.crank import CrankModel, simulate_crank
 from ..engine.config import EngineConfig
-from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
+from ..engine.cylinder import CycleInputs
 from ..identify.measurement import MeasurementOperator
-from ..model import CombustionParams
+from ..model import CombustionParams, EngineModel
 
 GROUPS = ("ring", "skirt", "bearing", "valvetrain", "aux")
 
@@ -110,16 +109,25 @@ class Params:
 
 
 class DiagModel:
-    """Forward model with caches; ``omega(params)`` returns the chain-equivalent trace."""
+    """Forward model with caches; ``omega(params)`` returns the chain-equivalent trace.
+
+    A client of :class:`~monitor.model.EngineModel` (``engine``): every cylinder on one cycle
+    model at the periodic tolerance 1e-7, warm-started from its last periodic state
+    (``warm_start="last"``, ``shared_cycle_model``), and the crank labelled "motored" or
+    "fired" by the operating point. What this class adds is the diagnosis's parametrisation
+    (:class:`Params`: shared or per-cylinder combustion, compression ratio, combustion
+    efficiency, friction level and groups, misfire mixing, torsion, wheel factors) and the
+    measurement. ``_pcache`` (fired pressures) and ``_motored`` (motored pressures) are its
+    caches, keyed by the parameters rounded to 12 digits and shared by the cylinders (the
+    diagnosis may share ``_pcache`` between models, as ``monitor.diagnose.engine`` does).
+    """
 
     def __init__(self, cfg: EngineConfig, op: CycleInputs, smoothing_lambda: float):
         self.cfg = cfg
         self.op = op
         self.motored = not op.fired
         self.n = cfg.engine.cylinders
-        mo = ModelOptions(tol_rel=1e-7)
-        self.cyl = CycleModel(cfg, mo)
-        self.crank_model = CrankModel.build(cfg)
+        self.engine = EngineModel(cfg, op, tol_rel=1e-7, warm_start="last", shared_cycle_model=True)
         self.j1, self.j2 = split_inertia(cfg)
         self._pcache: dict[tuple, np.ndarray] = {}
         self._motored: dict[float, np.ndarray] = {}
@@ -142,24 +150,37 @@ class DiagModel:
         self._sample_tooth_basis = tooth_basis(ang, n_cylinders=self.n)
 
     def pressure(self, m: float, d: float, cf: float, cr: float, eta: float | None = None) -> np.ndarray:
+        """Periodic fired pressure (720, 1 deg after firing TDC) of the shared cylinder model;
+        ``eta`` None: the operating point's combustion efficiency (a recording's: the engine file's)."""
         key = (round(m, 12), round(d, 12), round(cf, 12), round(cr, 12), None if eta is None else round(eta, 12))
         p = self._pcache.get(key)
         if p is None:
             self.evaluations += 1
-            p = self.cyl.run(replace(self.op, form_factor=m, duration_deg=d, cf_heat=cf,
-                                     compression_ratio=cr, combustion_efficiency=eta)).pressure_pa
+            em = self.engine
+            p = em.run(0, em.inputs(CombustionParams(m, d, cf), compression_ratio=cr,
+                                    combustion_efficiency=eta)).pressure_pa
             if len(self._pcache) > 256:
                 self._pcache.clear()
             self._pcache[key] = p
         return p
 
     def motored_pressure(self, cr: float, cf: float) -> np.ndarray:
+        """Periodic pressure with the ignition off at the operating point's speed and intake."""
         key = (round(cr, 12), round(cf, 12))
         p = self._motored.get(key)
         if p is None:
-            p = self.cyl.run(replace(self.op, fired=False, compression_ratio=cr, cf_heat=cf)).pressure_pa
+            em = self.engine
+            p = em.run(0, replace(em.inputs(compression_ratio=cr, fired=False), cf_heat=cf)).pressure_pa
             self._motored[key] = p
         return p
+
+    def friction_scales(self, x: Params) -> dict:
+        """{group: scale} of ``x``: the engine file's scales times ``x.friction``'s level and group factors."""
+        scales = {g: self.cfg.friction.__dict__[f"{g}_scale"] for g in GROUPS}
+        lvl = x.friction.get("level", 1.0)
+        for g in GROUPS:
+            scales[g] *= lvl * x.friction.get(g, 1.0)
+        return scales
 
     def crank(self, x: Params):
         cr = x.compression_ratio or self.cfg.engine.compression_ratio
@@ -177,12 +198,7 @@ class DiagModel:
                 f = min(max(x.misfire[k], 0.0), 1.0)
                 p = (1 - f) * p + f * self.motored_pressure(cr, x.cf_heat)
             pcs.append(p)
-        scales = {g: self.cfg.friction.__dict__[f"{g}_scale"] for g in GROUPS}
-        lvl = x.friction.get("level", 1.0)
-        for g in GROUPS:
-            scales[g] *= lvl * x.friction.get(g, 1.0)
-        return simulate_crank(self.crank_model, np.vstack(pcs), self.op.speed_rpm, friction_scales=scales,
-                              mode="motored" if self.motored else "fired")
+        return self.engine.crank(np.vstack(pcs), friction_scales=self.friction_scales(x))
 
     def omega(self, x: Params) -> tuple[np.ndarray, float]:
         """(chain-equivalent omega trace, balancing load torque)."""
