@@ -205,9 +205,6 @@ class EdgeAssembler:
         """Edges collected but not yet handed out."""
         return len(self._ticks)
 
-    @property
-    def first_log_time_ns(self) -> int | None:
-        return self._t0 if self._ticks else None
 
     def flush(self) -> EdgeBatch | None:
         """Hand out the edges collected so far as one batch (None when there are none)."""

@@ -888,10 +888,6 @@ class FrictionParams:
                    e.cylinders, f.cam_base_radius_mm * 1e-3, f.valve_spring_preload_n,
                    f.valve_spring_rate_n_mm * 1e3)
 
-    @property
-    def n_lobes(self) -> int:
-        """Number of cam lobes of one cylinder."""
-        return len(self.lobes)
 
     def with_scales(self, friction_scales: dict | None) -> np.ndarray:
         """The parameter vector with some group scales replaced.
@@ -1530,24 +1526,3 @@ def mean_torque_from_mep_nm(cfg: EngineConfig, mep_pa: float) -> float:
     return mep_pa * cfg.engine.displacement_m3 * cfg.engine.cylinders / (4.0 * math.pi)
 
 
-def mep_from_trace_pa(cfg: EngineConfig, torque_nm: np.ndarray) -> float:
-    """Mean effective pressure of a torque trace sampled uniformly over 720 deg: 4 pi mean(T) / V_h,tot.
-
-    Parameters
-    ----------
-    cfg : EngineConfig
-        The engine (displacement and cylinders).
-    torque_nm : numpy.ndarray
-        Torque samples over one cycle, in newton metres.
-
-    Returns
-    -------
-    float
-        Mean effective pressure, in pascals.
-
-    References
-    ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
-           1988, ch. 2 (mean effective pressure and torque of a four-stroke engine).
-    """
-    return float(4.0 * math.pi * np.mean(torque_nm) / (cfg.engine.displacement_m3 * cfg.engine.cylinders))

@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from ..engine.config import EngineConfig
+from ..engine.geometry import conrod_angle_d1, conrod_angle_d2, piston_accel_factor_m, piston_velocity_factor_m
 from ..errors import MonitorError
 
 
@@ -106,21 +107,16 @@ class InertiaParams:
 @njit(cache=True, nogil=True)
 def _inertia_kernel(phi, offsets, r, l, m_rot, m_osc, dj, j_const, out_j, out_dj):
     """J and dJ/dphi on an array of crank angles [rad]; j_const is added to J."""
-    lam = r / l
     n = phi.shape[0]
     for k in range(n):
         jk = j_const
         djk = 0.0
         for i in range(offsets.shape[0]):
             th = phi[k] - offsets[i]
-            sn = math.sin(th)
-            cs = math.cos(th)
-            q = 1.0 - lam * lam * sn * sn
-            sq = math.sqrt(q)
-            s1 = r * (sn + lam * sn * cs / sq)
-            s2 = r * (cs + lam * (math.cos(2.0 * th) + lam * lam * sn * sn * sn * sn) / (q * sq))
-            b1 = lam * cs / sq
-            b2 = -lam * (1.0 - lam * lam) * sn / (q * sq)
+            s1 = piston_velocity_factor_m(th, r, l)
+            s2 = piston_accel_factor_m(th, r, l)
+            b1 = conrod_angle_d1(th, r, l)
+            b2 = conrod_angle_d2(th, r, l)
             jk += m_rot * r * r + m_osc * s1 * s1 + dj * b1 * b1
             djk += 2.0 * m_osc * s1 * s2 + 2.0 * dj * b1 * b2
         out_j[k] = jk

@@ -49,7 +49,7 @@ from numba import njit
 from . import combustion as comb
 from .config import EngineConfig
 from .flows import orifice_mass_flow_kg_s, valve_effective_area_m2, valve_lift_m
-from .geometry import Geometry, chamber_height_m, dvolume_dphi_m3, volume_m3
+from .geometry import Geometry, dvolume_dphi_m3, volume_m3, wall_areas_m2
 from .heat_transfer import (WOSCHNI_C1_HIGH_PRESSURE, WOSCHNI_C2_SI, chang_htc_w_m2k,
                             woschni_htc_w_m2k)
 from .properties import burned_props, build_gas_tables, fresh_props, products_props
@@ -103,8 +103,7 @@ def _pressure_two_zone(meta, burned, v, mu, ru, tu, mb, tb, p_guess):
 def _wall_sum(par, theta):
     """sum_j A_j and sum_j A_j T_wj at crank angle theta [deg]."""
     phi = theta * DEG
-    h = chamber_height_m(phi, par[P_R], par[P_L], par[P_VC], par[P_AP])
-    a_liner = math.pi * par[P_BORE] * h
+    a_liner = wall_areas_m2(phi, par[P_BORE], par[P_R], par[P_L], par[P_VC], par[P_AP])[1]
     a_sum = 2.0 * par[P_AP] + a_liner
     at_sum = par[P_AP] * (par[P_TWP] + par[P_TWH]) + a_liner * par[P_TWL]
     return a_sum, at_sum
@@ -969,60 +968,3 @@ def _parabolic_peak(y: np.ndarray, i: int) -> tuple[float, float]:
     return float(b - 0.25 * (a - c) * d), float(i + d)
 
 
-def simulate_cycle(cfg: EngineConfig, inputs: CycleInputs | None = None, options: ModelOptions | None = None,
-                   **kwargs) -> CycleResult:
-    """Convenience: one periodic cycle of one cylinder. ``kwargs`` build ``CycleInputs``.
-
-    Zero-dimensional two-zone SI cycle (see the module docstring): fixed-step Runge-Kutta
-    in crank angle over 720 deg, repeated until the state at intake valve closing is
-    periodic.
-
-    Parameters
-    ----------
-    cfg : EngineConfig
-        The engine.
-    inputs : CycleInputs or None, optional
-        Operating point and combustion parameters; default built from ``kwargs``.
-    options : ModelOptions or None, optional
-        Numerical and physical switches; default :class:`ModelOptions`.
-    **kwargs
-        Fields of :class:`CycleInputs` (e.g. ``speed_rpm``, ``intake_pressure_pa``) when
-        ``inputs`` is None.
-
-    Returns
-    -------
-    CycleResult
-        The last simulated cycle (SI units; angles in degrees).
-
-    Notes
-    -----
-    Derived here: the burn rate acts on the mass still unburned,
-    dm_b/dtheta = m_u (dx_b/dtheta) / (1 - x_b), equal to m_c dx_b/dtheta without crevice
-    flow; the split of the wall heat between the zones by volume share and the routing of
-    crevice outflow are modelling choices. The Chang constant is uncertain ([U], see
-    :func:`monitor.engine.heat_transfer.chang_htc_w_m2k`), and so are the Bonatesta and
-    Lindström start values of the Wiebe parameters.
-
-    References
-    ----------
-    .. [1] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
-           analysis of the instantaneous crankshaft angular speed", Thermal Science,
-           DOI 10.2298/TSCI120907006P, eqs. 1-9.
-    .. [2] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
-           1988, ch. 9 and 14 (two-zone SI cycle models).
-    .. [3] I. I. Wiebe (Vibe), 1962, the Wiebe burn law, as given in Heywood 1988, ch. 9.
-    .. [4] G. Woschni, "A Universally Applicable Equation for the Instantaneous Heat Transfer
-           Coefficient in the Internal Combustion Engine", SAE 670931, 1967.
-    .. [5] J. Chang, O. Güralp, Z. Filipi, D. Assanis, T.-W. Kuo, P. Najt, R. Rask, "New Heat
-           Transfer Correlation for an HCCI Engine Derived from Measurements of Instantaneous
-           Surface Heat Flux", SAE 2004-01-2996, 2004.
-    .. [6] C. Olikara, G. L. Borman, "A Computer Program for Calculating Properties of
-           Equilibrium Combustion Products with Some Applications to I.C. Engines",
-           SAE 750468, 1975.
-    .. [7] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
-           Thermodynamic Properties of Individual Species",
-           NASA/TP-2002-211556, 2002.
-    .. [8] J. A. Gatowski et al., crevice model, SAE 841359, 1984.
-    """
-    inp = inputs or CycleInputs(**kwargs)
-    return CycleModel(cfg, options).run(inp)

@@ -219,7 +219,7 @@ def piston_accel_factor_m(phi_rad: float, r: float, l: float) -> float:
     lam = r / l
     sn = math.sin(phi_rad)
     q = 1.0 - lam * lam * sn * sn
-    return r * (math.cos(phi_rad) + lam * (math.cos(2.0 * phi_rad) + lam * lam * sn**4) / q**1.5)
+    return r * (math.cos(phi_rad) + lam * (math.cos(2.0 * phi_rad) + lam * lam * sn * sn * sn * sn) / (q * math.sqrt(q)))
 
 
 @njit(cache=True, nogil=True)
@@ -324,7 +324,8 @@ def conrod_angle_d2(phi_rad: float, r: float, l: float) -> float:
     """
     lam = r / l
     sn = math.sin(phi_rad)
-    return -lam * (1.0 - lam * lam) * sn / (1.0 - lam * lam * sn * sn) ** 1.5
+    q = 1.0 - lam * lam * sn * sn
+    return -lam * (1.0 - lam * lam) * sn / (q * math.sqrt(q))
 
 
 @njit(cache=True, nogil=True)
@@ -496,46 +497,3 @@ def volume_array(phi_rad: np.ndarray, geom: Geometry) -> np.ndarray:
     return geom.clearance_volume_m3 + geom.piston_area_m2 * s
 
 
-def piston_kinematics_array(phi_rad: np.ndarray, geom: Geometry) -> dict[str, np.ndarray]:
-    """s, s', s'', beta, beta', beta'' on an array of angles.
-
-    Parameters
-    ----------
-    phi_rad : numpy.ndarray
-        Crank angles after the cylinder's firing TDC, in radians.
-    geom : Geometry
-        Cylinder geometry.
-
-    Returns
-    -------
-    dict of str to numpy.ndarray
-        ``s_m`` piston displacement [m], ``ds_dphi_m`` [m/rad], ``d2s_dphi2_m`` [m/rad^2],
-        ``beta_rad`` conrod angle [rad], ``dbeta_dphi`` [rad/rad] and ``d2beta_dphi2``
-        [1/rad], each the shape of ``phi_rad``.
-
-    Notes
-    -----
-    The same exact slider-crank relations as the scalar functions; the derivatives were
-    checked symbolically.
-
-    References
-    ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
-           1988, ch. 2 (slider-crank geometry).
-    .. [2] S. J. Popović, M. V. Tomić, "Possibilities to identify engine combustion model parameters by
-           analysis of the instantaneous crankshaft angular speed", Thermal Science,
-           DOI 10.2298/TSCI120907006P.
-    """
-    phi = np.asarray(phi_rad, dtype=float)
-    r, l = geom.crank_radius_m, geom.conrod_m
-    lam = r / l
-    sn, cs = np.sin(phi), np.cos(phi)
-    q = 1 - lam**2 * sn**2
-    return {
-        "s_m": r * (1 - cs) + l * (1 - np.sqrt(q)),
-        "ds_dphi_m": r * (sn + lam * sn * cs / np.sqrt(q)),
-        "d2s_dphi2_m": r * (cs + lam * (np.cos(2 * phi) + lam**2 * sn**4) / q**1.5),
-        "beta_rad": np.arcsin(lam * sn),
-        "dbeta_dphi": lam * cs / np.sqrt(q),
-        "d2beta_dphi2": -lam * (1 - lam**2) * sn / q**1.5,
-    }

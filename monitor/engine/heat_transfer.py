@@ -18,7 +18,6 @@ Both return the coefficient in W/(m^2 K); the caller multiplies by CF_alpha_w.
 """
 from __future__ import annotations
 
-import math
 
 from numba import njit
 
@@ -189,29 +188,3 @@ def woschni_bar_form(bore_m: float, pressure_bar: float, temperature_k: float, w
     return 130.0 * bore_m**-0.2 * pressure_bar**0.8 * temperature_k**-0.53 * w_m_s**0.8
 
 
-def heat_flow_w(htc_w_m2k: float, areas_m2: tuple[float, ...], gas_temperature_k: float,
-                wall_temperatures_k: tuple[float, ...]) -> float:
-    """Q = h sum_j A_j (T - T_wj) [W], positive = loss from the gas.
-
-    Parameters
-    ----------
-    htc_w_m2k : float
-        Heat-transfer coefficient, in watts per square metre and kelvin.
-    areas_m2 : tuple of float
-        Wall areas, in square metres.
-    gas_temperature_k : float
-        Gas temperature, in kelvin.
-    wall_temperatures_k : tuple of float
-        Wall temperature of each area, in kelvin.
-
-    Returns
-    -------
-    float
-        Wall heat flow, in watts (positive from the gas to the walls).
-
-    References
-    ----------
-    .. [1] J. B. Heywood, "Internal Combustion Engine Fundamentals", McGraw-Hill,
-           1988, ch. 12 (convective wall heat flux).
-    """
-    return htc_w_m2k * math.fsum(a * (gas_temperature_k - tw) for a, tw in zip(areas_m2, wall_temperatures_k))

@@ -632,30 +632,6 @@ def molar_h_j_mol(name: str, t_k):
     return R_UNIVERSAL_J_MOLK * np.asarray(t_k, float) * np.asarray(h_over_rt(name, t_k))[()]
 
 
-def molar_u_j_mol(name: str, t_k):
-    """Molar internal energy u = h - R T of a species (ideal gas).
-
-    Parameters
-    ----------
-    name : str
-        Species name as spelled in the NASA file (e.g. ``"CO2"``, ``"C8H18,isooctane"``).
-    t_k : float or array_like
-        Temperature(s), in kelvin (> 0).
-
-    Returns
-    -------
-    float or numpy.ndarray
-        Molar internal energy, absolute basis, in joules per mole.
-
-    References
-    ----------
-    .. [1] B. J. McBride, M. J. Zehe, S. Gordon, "NASA Glenn Coefficients for Calculating
-           Thermodynamic Properties of Individual Species",
-           NASA/TP-2002-211556, 2002.
-    """
-    return molar_h_j_mol(name, t_k) - R_UNIVERSAL_J_MOLK * np.asarray(t_k, float)[()]
-
-
 def molar_s_j_molk(name: str, t_k):
     """Standard-state molar entropy at 1 bar.
 

@@ -539,8 +539,6 @@ class AngleMap:
     def angle_deg(self, position) -> np.ndarray:
         return self.spline(np.asarray(position, dtype=np.float64))
 
-    def speed_deg_per_sample(self, position) -> np.ndarray:
-        return self.spline(np.asarray(position, dtype=np.float64), 1)
 
     def position_of(self, angle_deg) -> np.ndarray:
         """Sample position at given unwrapped angles (NaN outside the map)."""

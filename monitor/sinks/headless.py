@@ -405,9 +405,6 @@ class HeadlessLog(Sink):
         self.diagnoses_written = 0
         self.summary_table: list[dict] | None = None
 
-    @property
-    def rows_path(self) -> pathlib.Path:
-        return self.directory / ROWS_FILE
 
     def _do_open(self) -> None:
         if self.parquet:
