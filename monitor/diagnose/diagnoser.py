@@ -353,6 +353,10 @@ class Diagnoser:
                        omega_after=om)
 
     def run(self) -> dict:
+        """The base fit, then the registered causes' stages (``causes``): every candidate
+        variant fitted and scored, each finding reviewed by its cause, the findings of the
+        causes' own evidence, their precedence; ranked by score, accepted above ``ACCEPT_SCORE``
+        (unless a cause decided it), the verdict the best accepted one."""
         t0 = time.perf_counter()
         d = self.d
         self.fit_base()
