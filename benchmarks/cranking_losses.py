@@ -19,6 +19,28 @@ trace separates them:
 3. ``foreign``: the 8 foreign-bench recordings (a check only: nothing here is chosen from
    them), CR-only and joint against the CR in their key files.
 
+4. ``crank_torques``: two crank-side torques of the foreign simulator that our cranking model
+   leaves out (its starter's falling torque line, its valve springs), read by the fits to
+   first order (``crank_torques``).
+
+Findings (results/cranking_losses/cranking_losses.md):
+
+* The crevice volume acts on the cranking trace as clearance volume (correlation with
+  ln CR 0.9995): +-0.015 of crevice fraction reads as -+1.6 % CR. Freed jointly with CR and
+  blow-by it is recovered only with a perfect wheel; with a production wheel it runs off
+  (CR errors up to 8 %).
+* Blow-by is separable from CR on our bench (correlation 0.95; its signature is partly
+  antisymmetric about TDC): with a perfect wheel CR+gap recovers CR to 0.02 % and the
+  ring-gap factor to 0.01 wherever the crevice is the engine file's; with the production
+  wheel the wheel's pattern scatters CR by -0.9..+0.6 % (CR-only: the blow-by bias, -3.4..
+  +2.4 %). 1 complete cycle (1.5 s) and 6 (4 s) give the same: the error is systematic.
+* On the foreign bench the joint fits move CR the wrong way (CR+gap +5..+8.5 %, against
+  +4.6..+5.8 % CR-only) with a ring-gap factor of 1.2..2.6 where the truth has no blow-by:
+  the antisymmetric channel there holds something else. A falling starter torque line
+  (the foreign key's) reads, to first order, as ring-gap factor +4 and CR +9 % in the CR+gap
+  fit while it leaves the CR-only fit alone (-0.3 %): freeing blow-by from cranking needs the
+  starter's torque-speed line in the model (a real DC starter has one).
+
 Run: ``python -m benchmarks.cranking_losses --out benchmarks/results/cranking_losses``
 (``--quick``: seed 0 only; ``--jobs N``: recordings in N processes).
 """
@@ -165,6 +187,63 @@ def jacobian() -> dict:
             "sensitivity": parts, "fit_sets": sets}
 
 
+def crank_torques(data: Path) -> dict:
+    """Section 4: two crank-side torques of the foreign simulator (from a key file) that our
+    cranking model leaves out, read by the fits in ``FITS`` to first order.
+
+    The starter's falling torque line T = T0 (1 - omega/omega0) adds -T0/omega0 (omega - mean)
+    to our constant starter torque; the valve springs (F0 + k L + m_v L'' omega^2), with our cam
+    lobes, add -F dL/dphi per valve. Linearised energy equation: J omega delta omega(phi) =
+    integral of the torque (zero mean), J the key's rotating inertia, omega our model trace at
+    250 rpm; then the least-squares reading of delta omega by each fit's Jacobian columns."""
+    from monitor.dynamics.friction import cam_lobes
+    from monitor.engine.config import load_engine
+    from monitor.engine.cylinder import CycleInputs
+    from monitor.identify.cranking import CrankingModel
+
+    keys = sorted(data.glob("foreign_*.key.json"))
+    if not keys:
+        return {}
+    key = json.loads(keys[0].read_text())
+    cfg = load_engine(None)
+    m = CrankingModel(cfg, CycleInputs(speed_rpm=250.0, fired=False))
+    cr = cfg.engine.compression_ratio
+
+    def om(c=cr, **f):
+        return m.omega([c] * cfg.engine.cylinders, f)
+
+    base = om()
+    w = float(base.mean())
+    cols = {"compression_ratio": (om(cr * 1.001) - om(cr / 1.001)) / (2 * np.log(1.001))}
+    for k in ("ring_gap_area_mm2", "crevice_volume_fraction", "cf_heat"):
+        cols[k] = (om(**{k: 1.02}) - om(**{k: 0.98})) / 0.04
+    vs, j = key["crank_dynamics"]["valve_spring"], float(key["crank_dynamics"]["J_rotating_total_kgm2"])
+    phi = np.arange(720.0)
+    t_valve = np.zeros(720)
+    for tdc in cfg.engine.firing_tdc_deg:
+        for lobe in cam_lobes(cfg):
+            lift, dla, d2la = lobe.lift(phi - tdc)  # per cam radian; crank = 2 x cam
+            force = np.where(lift > 0, vs["F0_n"] + vs["k_n_per_m"] * lift + vs["valve_mass_kg"] * d2la / 4 * w**2, 0)
+            t_valve -= force * dla / 2
+    st = key["cranking_drive"]
+    slope = st["T0_nm"] / (st["w0_rpm"] * np.pi / 30)
+    torques = {"starter_slope": -slope * (base - w), "valve_springs": t_valve}
+    torques["both"] = torques["starter_slope"] + torques["valve_springs"]
+    out: dict = {"key": keys[0].name, "starter_slope_nm_s_rad": slope, "inertia_kgm2": j, "torques": {}}
+    for name, t in torques.items():
+        e = np.cumsum(t - t.mean()) * np.pi / 180
+        d = (e - e.mean()) / (j * w)
+        reads = {}
+        for fit_name in ("cr", "cr+gap", "cr+cf", "cr+gap+cf"):
+            ks = ["compression_ratio", *FITS[fit_name]]
+            a = np.column_stack([cols[k] - cols[k].mean() for k in ks])
+            x = np.linalg.lstsq(a, d, rcond=None)[0]
+            reads[fit_name] = {"cr_pct": float(100 * x[0]), **{k: float(v) for k, v in zip(ks[1:], x[1:])}}
+        out["torques"][name] = {"torque_amplitude_nm": float(np.ptp(t) / 2), "delta_omega_rms_rad_s":
+                                float(np.sqrt(np.mean(d**2))), "read_as": reads}
+    return out
+
+
 def foreign(data: Path) -> list[dict]:
     from monitor.engine.config import EngineConfig
 
@@ -245,6 +324,16 @@ def render(o: dict) -> str:
                 "crevice_volume_fraction"], c["cranking"], c["wheel"]) == (gap, crev, d, w)]
             cells.append(f"{np.mean(e):+.2f} ({min(e):+.2f}..{max(e):+.2f})" if e else "-")
         L.append(f"| {gap} | {crev} | " + " | ".join(cells) + " |")
+    L += ["", "Cases with the engine file's crevice fraction (0.015, so only blow-by differs from the estimator), "
+          "CR error [%] min..max over ring gaps and seeds:", "", "| fit | " + " | ".join(
+              f"{d} {w}" for d in CRANKING_CYCLES for w in WHEELS) + " |", "|---|" + "---|" * 4]
+    for f in FITS:
+        cells = []
+        for d, w in itertools.product(CRANKING_CYCLES, WHEELS):
+            e = [c["fits"][f]["cr_error_pct"] for c in o["bench"] if c["fits"] and c["crevice_volume_fraction"] == 0.015
+                 and (c["cranking"], c["wheel"]) == (d, w)]
+            cells.append(f"{min(e):+.2f}..{max(e):+.2f}" if e else "-")
+        L.append(f"| {f} | " + " | ".join(cells) + " |")
     if o.get("foreign"):
         names = list(FITS)
         L += ["", "## 3. Foreign bench (check only), CR error [%]", "",
@@ -252,6 +341,18 @@ def render(o: dict) -> str:
         for r in o["foreign"]:
             L.append(f"| {r['recording']} | {r['true_compression_ratio']} | {r['cycles']} | " + " | ".join(
                 f"{r['fits'][n]['cr_error_pct']:+.2f}" if n in r["fits"] else "-" for n in names) + " |")
+    t = o.get("crank_torques")
+    if t:
+        L += ["", f"## 4. Crank-side torques our cranking model omits (foreign simulator, {t['key']}; first order)", "",
+              f"Starter slope {t['starter_slope_nm_s_rad']:.3f} N m s/rad, valve springs with our cam lobes; "
+              "read by each fit as CR error [%] and factor change:", "",
+              "| torque | amplitude [N m] | delta omega rms [rad/s] | cr | cr+gap | cr+cf | cr+gap+cf |",
+              "|---|---|---|---|---|---|---|"]
+        for name, r in t["torques"].items():
+            cells = [", ".join([f"CR {v['cr_pct']:+.2f} %"] + [f"{k.split('_')[0]} {x:+.2f}" for k, x in v.items()
+                                                              if k != "cr_pct"]) for v in r["read_as"].values()]
+            L.append(f"| {name} | {r['torque_amplitude_nm']:.2f} | {r['delta_omega_rms_rad_s']:.4f} | "
+                     + " | ".join(cells) + " |")
     return "\n".join(L) + "\n"
 
 
@@ -260,8 +361,8 @@ def _json_safe(o):
         return {k: _json_safe(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
         return [_json_safe(v) for v in o]
-    if isinstance(o, float) and not np.isfinite(o):
-        return None
+    if isinstance(o, float):
+        return float(f"{o:.6g}") if np.isfinite(o) else None
     return o
 
 
@@ -293,10 +394,11 @@ def main(argv=None) -> int:
     o["bench_summary"] = summarise(cases)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "cranking_losses.json").write_text(json.dumps(_json_safe(o), indent=1, allow_nan=False))
+    (out / "cranking_losses.json").write_text(json.dumps(_json_safe(o), allow_nan=False))
     data = Path(a.data)
     o["foreign"] = foreign(data) if data.is_dir() else []
-    (out / "cranking_losses.json").write_text(json.dumps(_json_safe(o), indent=1, allow_nan=False))
+    o["crank_torques"] = crank_torques(data) if data.is_dir() else {}
+    (out / "cranking_losses.json").write_text(json.dumps(_json_safe(o), allow_nan=False))
     (out / "cranking_losses.md").write_text(render(o))
     log.info("wrote %s", out / "cranking_losses.md")
     return 0
