@@ -28,10 +28,9 @@ from .signal.oplabel import infer_mode
 from .signal.types import DataLoss, EdgeBatch, OperatingPoint, PressureCycle
 from .worker import fired_reference_ripple, inputs_from_op, wheel_reference_ripple
 from .errors import MonitorError
-from .segment import (_CHAIN_DAMAGE, FIRED_UNLEARNED_ORDERS, MIN_BLOCK_CYCLES, AnalysisError, Segment, _label_after_loss,
-                      _min_cycles, _sum_counts, block_average, filter_engine_orders, fit_fired, identification_block, is_steady,
-                      merge_same_operating_points)
-from .segment import cycle_misfire_events, drift_free_mean  # noqa: F401  (until the diagnosis imports them from segment)
+from .segment import (_CHAIN_DAMAGE, FIRED_UNLEARNED_ORDERS, MIN_BLOCK_CYCLES, AnalysisError, Segment,
+                      _label_after_loss, _min_cycles, _sum_counts, block_average, filter_engine_orders, fit_fired,
+                      identification_block, is_steady, merge_same_operating_points)
 
 SOURCES = ("speed", "pressure", "both")
 

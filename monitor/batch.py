@@ -364,7 +364,7 @@ def synthetic_recording(path: str | os.PathLike, *, speed_rpm: float = 3000.0,
     from monitor.identify.pressure import fired_start_values
     from monitor.model import EngineModel
     from monitor.signal.types import OperatingPoint
-    from replay.mcap_io import RecordingWriter
+    from replay.writer import RecordingWriter
 
     cfg = cfg or load_engine()
     if cylinders is not None:

@@ -13,7 +13,7 @@ import random
 import numpy as np
 import pytest
 
-from monitor.analysis import cycle_misfire_events, drift_free_mean
+from monitor.segment import cycle_misfire_events, drift_free_mean
 from monitor.evaluate.diagnosis import fired_truth, gain_of, make_recording
 from monitor.diagnose.model import apply_torsion, crank_torsion_transfer, split_inertia, torsion_transfer
 from monitor.diagnose.run import diagnose_recording

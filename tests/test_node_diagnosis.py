@@ -365,7 +365,7 @@ def bad_wheel(tmp_path_factory):
     estimate, the fired phase through the chain with and without the correction."""
     from monitor.analysis import learn_wheel_errors, segment_events
     from monitor.signal.chain import SignalOptions
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     path = tmp_path_factory.mktemp("wheel") / "bad_wheel.mcap"
     _wheel_session(path, 0.08)

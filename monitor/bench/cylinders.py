@@ -9,12 +9,12 @@ at IVC, early in compression where the pressure is near the intake pressure.
 
 Traces:
 
-* base cycle: the periodic (converged) solution of :class:`~monitor.engine.cylinder.CycleModel`
-  for the cylinder's deterministic inputs at the cycle's set point (the set point plus the
-  per-cylinder spread, compression-ratio error and heat-transfer factor), always from the
-  model's cold initial IVC state, so that it depends on its inputs only. With no effects
-  these are the inputs ``simulate_engine`` uses (which warm-starts from its previous run
-  and so agrees to the model's periodicity tolerance, ~1e-9 relative in IMEP).
+* base cycle: the periodic (converged) solution of the engine model
+  (:class:`~monitor.model.EngineModel`, ``warm_start="cold"``) for the cylinder's
+  deterministic inputs at the cycle's set point (the set point plus the per-cylinder spread,
+  compression-ratio error and heat-transfer factor), always from the model's cold initial
+  IVC state, so that it depends on its inputs only. With no effects these are the inputs
+  and the start ``simulate_engine`` uses: the same cycles.
 * varied cycle (cycle-to-cycle variation, misfire): one pass of the cycle model
   (``max_cycles = 1``) from the base cycle's IVC state with the varied combustion
   parameters; a misfire is a pass with the ignition off. The pass ends at the next IVC
@@ -37,8 +37,8 @@ import numpy as np
 
 from ..errors import MonitorError
 from ..engine.config import EngineConfig
-from ..engine.cylinder import CycleInputs, CycleModel, CycleResult, ModelOptions
-from ..engine.geometry import Geometry
+from ..engine.cylinder import CycleInputs, CycleResult, ModelOptions
+from ..model import EngineModel
 from .effects import Effects
 from .session import Schedule, SetPoint
 
@@ -83,23 +83,25 @@ def _rng(seed: int, stream: int, *words: int) -> np.random.Generator:
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, stream, *[int(w) for w in words]])
 
 
-# The bench's own cycle models (not the ones simulate_engine shares): CycleModel warm-starts
-# from the last IVC state it converged to, so results would depend on what ran before. The
-# bench always passes a cold initial state (periodic runs) or the base cycle's state (single
-# passes), which makes every trace a function of its inputs alone; the periodic results can
-# then be cached for the whole process.
-_MODELS: dict[tuple, CycleModel] = {}
+# The bench's own engine models (not the ones the fits use): history independent
+# (``warm_start="cold"``: every periodic run starts from the cycle model's initial IVC guess;
+# single passes from the base cycle's state), so every trace is a function of its inputs
+# alone and the periodic results can be cached for the whole process.
+_MODELS: dict[tuple, EngineModel] = {}
 _PERIODIC: dict[tuple, tuple[EngineConfig, CycleResult]] = {}
 _PERIODIC_MAX = 256
 
 
-def bench_cycle_model(cfg: EngineConfig, options: ModelOptions) -> CycleModel:
+def bench_engine_model(cfg: EngineConfig, options: ModelOptions) -> EngineModel:
+    """The bench's :class:`~monitor.model.EngineModel` for ``options`` (one per engine and
+    options; its cycle runs go through ``run(0, inputs)``, which names the inputs)."""
     key = (id(cfg), options)
     m = _MODELS.get(key)
     if m is None or m.cfg is not cfg:
         if len(_MODELS) > 8:
             _MODELS.clear()
-        m = CycleModel(cfg, options)
+        m = EngineModel(cfg, CycleInputs(speed_rpm=1000.0), options=options, warm_start="cold",
+                        shared_cycle_model=True)
         _MODELS[key] = m
     return m
 
@@ -110,10 +112,7 @@ def periodic_cycle(cfg: EngineConfig, options: ModelOptions, inp: CycleInputs) -
     hit = _PERIODIC.get(key)
     if hit is not None and hit[0] is cfg:
         return hit[1]
-    model = bench_cycle_model(cfg, options)
-    inp.validate()
-    y0 = model.initial_ivc_state(inp, Geometry.from_config(cfg, inp.compression_ratio), model.tables(inp.lambda_))
-    r = model.run(inp, ivc_state=y0)
+    r = bench_engine_model(cfg, options).run(0, inp)
     if len(_PERIODIC) >= _PERIODIC_MAX:
         _PERIODIC.pop(next(iter(_PERIODIC)))
     _PERIODIC[key] = (cfg, r)
@@ -131,7 +130,7 @@ class CylinderCycles:
         self.seed = int(seed)
         self.n_cyl = cfg.engine.cylinders
         self.options = options or ModelOptions()
-        self.single = bench_cycle_model(cfg, replace(self.options, max_cycles=1))
+        self.single = bench_engine_model(cfg, replace(self.options, max_cycles=1))
         self.ivc_deg = float(cfg.valves.intake_close_deg)
         self.window_start_deg = self.ivc_deg - 720.0
         self.firing_tdc_deg = np.asarray(cfg.engine.firing_tdc_deg, dtype=np.float64)
@@ -254,7 +253,7 @@ class CylinderCycles:
             changed = (m, d, soc) != (base.form_factor, base.duration_deg, base.soc_deg_atdc)
             if changed or misfire:
                 inp = replace(base_inp, form_factor=m, duration_deg=d, soc_deg_atdc=float(soc), fired=not misfire)
-                res = self.single.run(inp, ivc_state=base.ivc_state)
+                res = self.single.run(0, inp, start=base.ivc_state)
                 varied = True
             else:
                 res = base

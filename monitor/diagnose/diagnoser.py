@@ -41,7 +41,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..analysis import block_average
+from ..segment import block_average
 from ..engine.combustion import burn_angle_deg
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
@@ -561,7 +561,7 @@ def level_trend_rad_s(cycle_mean_rad_s: np.ndarray) -> float:
 
 def _halves(blocks):
     """(A, B, all, lambda): A and B from the even and odd blocks, all three smoothed with the
-    lambda of all blocks (one measurement operator for the three, ``analysis.block_average``),
+    lambda of all blocks (one measurement operator for the three, ``segment.block_average``),
     each block's level trend removed first (:func:`level_trend_removed`)."""
     blocks = [level_trend_removed(b) for b in blocks]
     all_, lam, _ = block_average(blocks)
@@ -573,7 +573,7 @@ def _halves(blocks):
 def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,
                       op: CycleInputs | None = None, wheel_mode: str = "chain", wheel_learned: bool = True,
                       wheel_reference_cr: float | None = None, wheel_free_orders: tuple = ()) -> dict:
-    """Diagnosis from analysis segments (``monitor.analysis.Segment``)."""
+    """Diagnosis from analysis segments (``monitor.segment.Segment``)."""
     return Diagnoser(diagnosis_input(cfg, fired_segment, cranking_segment, motored_segment, op=op,
                                      wheel_learned=wheel_learned, wheel_reference_cr=wheel_reference_cr,
                                      wheel_free_orders=wheel_free_orders), wheel_mode=wheel_mode).run()

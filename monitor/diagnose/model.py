@@ -119,7 +119,7 @@ class DiagModel:
     efficiency, friction level and groups, misfire mixing, torsion, wheel factors) and the
     measurement. ``_pcache`` (fired pressures) and ``_motored`` (motored pressures) are its
     caches, keyed by the parameters rounded to 12 digits and shared by the cylinders (the
-    diagnosis may share ``_pcache`` between models, as ``monitor.diagnose.engine`` does).
+    diagnosis may share ``_pcache`` between models, as ``monitor.diagnose.diagnoser`` does).
     """
 
     def __init__(self, cfg: EngineConfig, op: CycleInputs, smoothing_lambda: float):

@@ -70,7 +70,7 @@ def diagnose_blocks(s: DiagnosisSnapshot) -> dict:
     the learned wheel as a finding of its own when the node applied one (as ``monitor
     diagnose`` does for a recording; the uncorrected fired trace is reconstructed from the
     corrected blocks, :func:`uncorrected_blocks`)."""
-    from ..analysis import Segment
+    from ..segment import Segment
     from .diagnoser import diagnose_segments
     from .run import learned_wheel_finding
 

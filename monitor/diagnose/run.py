@@ -4,8 +4,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..analysis import (FIRED_UNLEARNED_ORDERS, NothingIdentifiable, complete_wheel_from_pressure, data_quality,
-                        learn_wheel_errors, merge_same_operating_points, segment_events)
+from ..analysis import (NothingIdentifiable, complete_wheel_from_pressure, data_quality, learn_wheel_errors,
+                        segment_events)
+from ..segment import FIRED_UNLEARNED_ORDERS, merge_same_operating_points
 from ..worker import inputs_from_op
 
 
@@ -21,7 +22,7 @@ def _pick_fired(segs, quality: dict | None = None):
 def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_dir: str | Path | None = None,
                        wheel_mode: str = "chain") -> dict:
     """``{"findings": [...], "verdict": str, ...}`` for one recording (the documented JSON)."""
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     from ..signal.chain import SignalOptions
     from .diagnoser import diagnose_segments

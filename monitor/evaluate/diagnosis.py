@@ -103,7 +103,7 @@ def make_recording(path: Path, cause: str, seed: int, speed_rpm: float, load: fl
 
 def fired_truth(path: Path) -> list[dict]:
     """Per-cylinder combustion truth of the recording's fired phase (``/truth/phase``)."""
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     rec = read_recording(path)
     for t in rec.truth:

@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ...analysis import cycle_misfire_events, drift_free_mean
+from ...segment import cycle_misfire_events, drift_free_mean
 from ...signal.smoothing import periodic_smoothing_spline
 from ..signatures import rms
 from . import ACCEPT_SCORE, Cause, Finding, register
