@@ -99,7 +99,7 @@ def cranking_cycle(path: Path):
     """The averaged cranking cycle of a recording as ``analyze_recording`` gets it."""
     from monitor.analysis import SignalOptions, segment_events
     from monitor.worker import inputs_from_op
-    from replay.mcap_io import read_recording
+    from replay.reader import read_recording
 
     rec = read_recording(path)
     segs, _ = segment_events(rec.engine, rec.events, SignalOptions(cycles_per_block=20, pitch_learning="off"))
