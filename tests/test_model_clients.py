@@ -20,7 +20,8 @@ from monitor.engine.cylinder import CycleInputs, ModelOptions
 from monitor.model import WARM_STARTS, CombustionParams, EngineModel
 
 ROOT = Path(__file__).resolve().parents[1]
-CLIENTS = ("monitor/diagnose/model.py", "monitor/simulation.py", "monitor/sensitivity.py")
+CLIENTS = ("monitor/diagnose/model.py", "monitor/simulation.py", "monitor/sensitivity.py", "monitor/identify/cranking.py",
+           "monitor/bench/cylinders.py", "monitor/identify/speed.py")
 
 
 @pytest.mark.parametrize("path", CLIENTS)

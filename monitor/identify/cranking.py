@@ -20,11 +20,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..dynamics.crank import CrankModel, simulate_crank
 from ..engine.config import EngineConfig
-from ..engine.cylinder import CycleInputs, CycleModel, ModelOptions
+from ..engine.cylinder import CycleInputs
 from ..errors import MonitorError
-from ..model import cycle_mean_speed_rpm
+from ..model import EngineModel, cycle_mean_speed_rpm
 from .lm import FitResult, fit
 
 
@@ -57,11 +56,16 @@ class CrankingFit:
 
 
 class CrankingModel:
+    """The cranking (ignition off) forward model: a client of :class:`~monitor.model.EngineModel`
+    (periodic motored cycles at 1e-8, each from its cylinder's last periodic state; the crank in
+    cranking mode, the starter balancing the cycle), with compression ratios and loss factors
+    per evaluation."""
+
     def __init__(self, cfg: EngineConfig, op: CycleInputs, cf_heat: float = 1.0, friction_scales: dict | None = None):
-        self.cfg, self.friction_scales, self.runs = cfg, friction_scales, 0
-        self.op = replace(op, fired=False, cf_heat=cf_heat)
-        self.models = [CycleModel(cfg, ModelOptions(tol_rel=1e-8)) for _ in range(cfg.engine.cylinders)]
-        self.crank_model = CrankModel.build(cfg)
+        self.cfg, self.runs = cfg, 0
+        self.engine = EngineModel(cfg, replace(op, fired=False, cf_heat=cf_heat), tol_rel=1e-8, warm_start="last",
+                                  friction_scales=friction_scales, crank_mode="cranking")
+        self.op = self.engine.op
 
     def omega(self, crs, factors: dict[str, float] | None = None) -> np.ndarray:
         """Crank speed with these compression ratios and loss factors (``LOSS_FACTORS``)."""
@@ -69,11 +73,10 @@ class CrankingModel:
         op = replace(self.op, cf_heat=self.op.cf_heat * f.pop("cf_heat", 1.0))
         cfg = self.cfg.replace(model={k: getattr(self.cfg.model, k) * v for k, v in f.items()}) if f else self.cfg
         self.runs += len(crs)
-        for m in self.models:
+        for m in self.engine.models:
             m.cfg = cfg
-        pr = [m.run(replace(op, compression_ratio=float(cr))).pressure_pa for m, cr in zip(self.models, crs)]
-        return simulate_crank(self.crank_model, np.vstack(pr), self.op.speed_rpm, mode="cranking",
-                              friction_scales=self.friction_scales).omega_rad_s
+        pr = [self.engine.run(k, replace(op, compression_ratio=float(cr))).pressure_pa for k, cr in enumerate(crs)]
+        return self.engine.crank(np.vstack(pr)).omega_rad_s
 
 
 def fit_compression_ratio(cfg: EngineConfig, omega_meas_rad_s: np.ndarray, op: CycleInputs, *,
