@@ -87,9 +87,10 @@ def reference_3000():
 
 def test_steady_phase_reproduces_simulate_engine():
     """No effects, steady from the start: every cycle equals ``simulate_crank`` of the bench's own
-    cylinder traces to 1e-12 relative, and ``simulate_engine`` to 1e-8 (the cycle model converges its
-    periodic state to 1e-8 and simulate_engine warm-starts it from its previous run; the bench always
-    starts cold, so the two pressure traces differ at that level)."""
+    cylinder traces to 1e-12 relative, and ``simulate_engine`` as well (both run the engine model's
+    periodic cycles from the same cold start, so their cylinder traces are the same; before
+    simulate_engine warm-started from its previous run and agreed only to the 1e-8 periodic
+    tolerance)."""
     from monitor.dynamics.crank import simulate_crank
 
     r = run((FIRED,))
@@ -100,16 +101,16 @@ def test_steady_phase_reproduces_simulate_engine():
     own = simulate_crank(_cfg(), traces, 3000.0, tol=1e-12, max_iter=200)
     for c in range(6):
         assert np.max(np.abs(r.omega(c) - own.omega_rad_s)) / own.omega_rad_s.mean() < 1e-12
-        assert np.max(np.abs(r.omega(c) - sim.crank.omega_rad_s)) / sim.crank.omega_rad_s.mean() < 1e-8
+        assert np.max(np.abs(r.omega(c) - sim.crank.omega_rad_s)) / sim.crank.omega_rad_s.mean() < 1e-12
         cyc = r.truth["cycle"][c]
         assert cyc["load_torque_nm"] == pytest.approx(own.load_torque_nm, rel=1e-10)
-        assert cyc["load_torque_nm"] == pytest.approx(sim.crank.load_torque_nm, rel=1e-6)
+        assert cyc["load_torque_nm"] == pytest.approx(sim.crank.load_torque_nm, rel=1e-10)
         assert cyc["mean_speed_rpm"] == pytest.approx(3000.0, rel=1e-12)
     ph = r.truth["phase"][0]
     assert ph["balancing_load_torque_nm"] == pytest.approx(own.load_torque_nm, rel=1e-12)
     for k, c in enumerate(ph["cylinders"]):
-        assert c["form_factor"] == pytest.approx(sim.cylinders[k].form_factor, rel=1e-7)
-        assert c["duration_deg"] == pytest.approx(sim.cylinders[k].duration_deg, rel=1e-7)
+        assert c["form_factor"] == sim.cylinders[k].form_factor
+        assert c["duration_deg"] == sim.cylinders[k].duration_deg
         assert c["compression_ratio"] == _cfg().engine.compression_ratio
 
 
