@@ -128,11 +128,15 @@ class IdentifyOptions:
 
     ``measured_load_torque``: hold the model to the operating point's measured mean load
     torque (one more residual, as ``monitor identify`` does: ``segment.fit_fired``) instead
-    of the load that balances the model's cycle. Off by default: with it, a cold full fit on
-    the shipped 2000 rpm recording lands up to 0.15 standard errors of m apart for input
-    traces that differ by 6e-6 rad/s (1/4000 of the block noise; the balanced fit: 0.006),
-    so the replay speed-ups' equivalence (``tests/test_node_speed.py``, 0.1 standard errors)
-    no longer holds; the fit's convergence with the torque row is not resolved yet.
+    of the load that balances the model's cycle. Off by default: with it, the replay
+    speed-ups' equivalence (``tests/test_node_speed.py``, 0.1 standard errors) no longer holds
+    on the shipped 2000 rpm recording. The cranking fit's stop rule moves the compression ratio
+    by 5e-5 (0.003 of its standard error); through the wheel learned against that ratio's model
+    ripple the fired trace moves by 6e-6 rad/s, coherently over the cycle, and the fit with the
+    torque row moves m by 0.14 of its standard error (balanced: 0.006). Both fits are converged
+    (the same end points with xtol 1e-8, 1e-10, 1e-12): it is the torque-row fit's sensitivity
+    to such a coherent change, which that test's tolerance (the fits' stopping rules) does not
+    cover.
     """
 
     strategy: str = "reuse"
