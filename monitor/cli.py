@@ -102,7 +102,11 @@ def shutdown_signals():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = CliParser(prog="monitor", description=__doc__.split("\n")[0])
+    from . import __version__
+
+    parser = CliParser(prog="monitor", description="crank-monitor: combustion diagnostics from the crank speed "
+                       "(identify, diagnose, replay, live, batch, simulate, bench).")
+    parser.add_argument("--version", action="version", version=f"monitor (crank-monitor) {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, modname in _available().items():
         p = sub.add_parser(name, help=COMMANDS[name], description=COMMANDS[name])

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
               f"{s['cycles']} cycles, {s['pressure_cycles']} pressure cycles")
     src = "from cranking" if res.cranking else "declared (no cranking phase)"
     print(f"compression ratio {res.compression_ratio:.3f} ({src})")
-    print(f"wheel       {res.wheel}")
+    print(f"wheel       {_wheel_text(res.wheel)}")
     for f in res.fired:
         op = f["operating_point"]
         p_im = op.get("intake_pressure_pa")
@@ -70,8 +70,14 @@ def run(args: argparse.Namespace) -> int:
                   f"{mf['cylinders']}) left out; identified on the {f['cycles_identified']} burning cycles")
         if "speed" in f:
             sp = f["speed"]
-            print(f"  speed fit: residual {sp['residual_rms_rad_s']:.2e} rad/s rms (noise {sp['noise_rad_s']:.1e}), "
+            print(f"  speed fit: residual {sp['residual_rms_rad_s']:.2e} rad/s rms (noise {sp['noise_rad_s']:.1e} rad/s), "
                   f"{sp['iterations']} iterations, {sp['wall_time_s']:.2f} s")
+            lt = f.get("load_torque", {})
+            if lt.get("model") == "measured":
+                print(f"  load torque: measured {lt['measured_nm']:.1f} N m held (the model balances "
+                      f"{lt['model_balancing_nm']:.1f} N m)")
+            elif lt:
+                print(f"  load torque: the model's balancing {lt['model_balancing_nm']:.1f} N m (no measured one used)")
             print("  cyl   form_factor      duration_deg      cf_heat         IMEP [bar]  MFB10/50/90 [deg ATDC]")
             for c in sp["cylinders"]:
                 print(f"  {c['cylinder']:>3}   {c['form_factor']:6.3f}+-{c['form_factor_stderr']:.3f}   "
@@ -89,3 +95,17 @@ def run(args: argparse.Namespace) -> int:
     for p in res.problems:
         print(f"problem: {p}")
     return 0
+
+
+def _wheel_text(wheel: dict) -> str:
+    """One line on the wheel correction: where it was learned and its size, or why not."""
+    if not wheel.get("learned"):
+        return f"not learned ({wheel.get('reason', 'no reason given')}): the fits include the wheel's errors"
+    text = (f"learned in the {wheel.get('phase', '?')} phase over {wheel.get('revolutions', 0)} revolutions: "
+            f"tooth error {wheel.get('tooth_error_rms_deg', float('nan')):.4f} deg rms, run-out "
+            f"{wheel.get('runout_rel', float('nan')):.2e} (relative)")
+    if wheel.get("orders_from_pressure"):
+        text += f"; orders {wheel['orders_from_pressure']['orders']} from the pressure channel"
+    if wheel.get("orders_not_learned"):
+        text += f"; orders {list(wheel['orders_not_learned'])} not learned (in the standard errors)"
+    return text

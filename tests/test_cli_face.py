@@ -1,0 +1,37 @@
+"""The command line's face (issue 18, first items): ``--version``, a top-level help that says what
+the tool does, and ``identify`` text with the wheel in words and the load torque the fit held."""
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+
+from monitor import __version__
+from monitor.cli import main
+
+REC = pathlib.Path(__file__).resolve().parents[1] / "recordings" / "m202_2000rpm_part.mcap"
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"monitor (crank-monitor) {__version__}"
+
+
+def test_top_level_help_says_what_it_does(capsys):
+    assert main([]) == 2
+    out = capsys.readouterr().out
+    assert "combustion diagnostics from the crank speed" in out and "Each sub-command lives" not in out
+
+
+def test_identify_text_has_the_wheel_and_the_load_torque_in_words(capsys):
+    if not REC.exists():
+        pytest.skip(f"{REC} not in this checkout")
+    assert main(["identify", str(REC)]) == 0
+    out = capsys.readouterr().out
+    wheel = next(line for line in out.splitlines() if line.startswith("wheel"))
+    assert "{" not in wheel and ("learned in the" in wheel or "not learned (" in wheel)
+    assert "deg rms" in wheel or "not learned" in wheel
+    assert "load torque: measured" in out and "N m held" in out
+    assert "rad/s rms (noise" in out and "rad/s)" in out
