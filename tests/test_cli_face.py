@@ -35,3 +35,18 @@ def test_identify_text_has_the_wheel_and_the_load_torque_in_words(capsys):
     assert "deg rms" in wheel or "not learned" in wheel
     assert "load torque: measured" in out and "N m held" in out
     assert "rad/s rms (noise" in out and "rad/s)" in out
+
+
+def test_diagnose_reports_progress_on_stderr(tmp_path, capsys):
+    """``monitor diagnose`` takes 15-60 s: it says where it is (every candidate), on stderr."""
+    if not REC.exists():
+        pytest.skip(f"{REC} not in this checkout")
+    assert main(["diagnose", str(REC), "--json"]) == 0
+    cap = capsys.readouterr()
+    lines = [line for line in cap.err.splitlines() if line.strip().startswith("[")]
+    assert any("signal chain" in line for line in lines)
+    cands = [line for line in lines if "candidate" in line]
+    assert len(cands) >= 5 and "(1/" in cands[0]
+    fracs = [float(line.split("%")[0].strip().lstrip("[")) for line in lines]
+    assert fracs == sorted(fracs) and fracs[-1] < 100.0
+    assert cap.out.strip().startswith("{")  # the JSON alone on stdout

@@ -36,12 +36,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..segment import block_average
 from ..engine.combustion import burn_angle_deg
 from ..engine.config import EngineConfig
 from ..engine.cylinder import CycleInputs
@@ -51,12 +51,28 @@ from ..identify.lm import fit
 from ..identify.pressure import fired_start_values
 from ..identify.speed import smoothed_trace_dof, torque_sigma_nm
 from ..model import cycle_mean_speed_rpm
+from ..segment import block_average
 from ..worker import inputs_from_op
 from .causes import ACCEPT_SCORE, CAUSES, REGISTRY, WIEBE, Finding, Spec  # noqa: F401  (CAUSES: the catalogue)
-from .model import (FIRED_ONLY_WHEEL_ORDERS, FULL_WHEEL_ORDERS, DiagModel, Params, apply_torsion, runout_amplitude,
-                    tooth_rms_deg, wheel_basis)
-from .signatures import (order_spectrum, pressure_channel_summary, pressure_imep, pressure_imep_targets, rms,
-                         signature_text, window_energy)
+from .model import (
+    FIRED_ONLY_WHEEL_ORDERS,
+    FULL_WHEEL_ORDERS,
+    DiagModel,
+    Params,
+    apply_torsion,
+    runout_amplitude,
+    tooth_rms_deg,
+    wheel_basis,
+)
+from .signatures import (
+    order_spectrum,
+    pressure_channel_summary,
+    pressure_imep,
+    pressure_imep_targets,
+    rms,
+    signature_text,
+    window_energy,
+)
 
 # accepted candidates whose held-out chi2 is within this of the verdict's explain the data as
 # well (about one parameter's worth: the Akaike criterion's 2 per parameter, twice): named
@@ -136,8 +152,10 @@ class Diagnoser:
     (see module docstring). Measured on bench recordings both have failure modes; see the
     README's diagnosis section for the confusion tables."""
 
-    def __init__(self, data: DiagnosisInput, wheel_mode: str = "chain"):
+    def __init__(self, data: DiagnosisInput, wheel_mode: str = "chain",
+                 progress: Callable[[str, float], object] | None = None):
         self.d = data
+        self.progress = progress  # (stage, fraction done) after each candidate
         self.model = DiagModel(data.cfg, data.op, data.smoothing_lambda)
         # the correlations' start values at the engine's nominal compression ratio
         start = replace(data.op, form_factor=None, duration_deg=None, compression_ratio=None)
@@ -366,7 +384,10 @@ class Diagnoser:
         spectrum = order_spectrum(res_base)
         self.evidence = signature_text(spectrum, window_energy(res_base, d.cfg))
         findings: list[Finding] = []
-        for spec in [s for c in REGISTRY if c.specs for s in c.specs(self)]:  # in registration order
+        specs = [s for c in REGISTRY if c.specs for s in c.specs(self)]  # in registration order
+        for i, spec in enumerate(specs):
+            if self.progress is not None:
+                self.progress(f"candidate {spec.name} ({i + 1}/{len(specs)})", i / len(specs))
             ts = time.perf_counter()
             spec.x0 = spec.start() if spec.start else spec.x0
             f = self.candidate(spec)
@@ -572,11 +593,14 @@ def _halves(blocks):
 
 def diagnose_segments(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,
                       op: CycleInputs | None = None, wheel_mode: str = "chain", wheel_learned: bool = True,
-                      wheel_reference_cr: float | None = None, wheel_free_orders: tuple = ()) -> dict:
-    """Diagnosis from analysis segments (``monitor.segment.Segment``)."""
+                      wheel_reference_cr: float | None = None, wheel_free_orders: tuple = (),
+                      progress: Callable[[str, float], object] | None = None) -> dict:
+    """Diagnosis from analysis segments (``monitor.segment.Segment``); ``progress(stage,
+    fraction)`` is called before each candidate."""
     return Diagnoser(diagnosis_input(cfg, fired_segment, cranking_segment, motored_segment, op=op,
                                      wheel_learned=wheel_learned, wheel_reference_cr=wheel_reference_cr,
-                                     wheel_free_orders=wheel_free_orders), wheel_mode=wheel_mode).run()
+                                     wheel_free_orders=wheel_free_orders), wheel_mode=wheel_mode,
+                     progress=progress).run()
 
 
 def diagnosis_input(cfg: EngineConfig, fired_segment, cranking_segment=None, motored_segment=None, *,

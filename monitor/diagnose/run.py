@@ -20,8 +20,14 @@ def _pick_fired(segs, quality: dict | None = None):
 
 
 def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_dir: str | Path | None = None,
-                       wheel_mode: str = "chain") -> dict:
-    """``{"findings": [...], "verdict": str, ...}`` for one recording (the documented JSON)."""
+                       wheel_mode: str = "chain", progress=None) -> dict:
+    """``{"findings": [...], "verdict": str, ...}`` for one recording (the documented JSON).
+    ``progress(stage, fraction)``: called as the work goes on (the signal chain, the wheel, each
+    candidate of the diagnosis)."""
+    def report(stage: str, frac: float) -> None:
+        if progress is not None:
+            progress(stage, frac)
+
     from replay.reader import read_recording
 
     from ..signal.chain import SignalOptions
@@ -33,6 +39,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     opts = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
     segs, chain0 = segment_events(cfg, rec.events, opts)
     quality = data_quality(rec, chain0)
+    report("signal chain", 0.05)
     wheel = {"mode": wheel_mode}
     cr = None
     est = segs_raw = None
@@ -46,6 +53,7 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
             om, lam, _ = crank[0].mean_omega()
             cr = fit_compression_ratio(cfg, om, inputs_from_op(crank[0].op),
                                        measurement=MeasurementOperator(cfg, lam)).compression_ratio
+        report("compression ratio from cranking" if crank else "wheel", 0.1)
         est, info = learn_wheel_errors(cfg, rec.events, segs, cr, opts)
         if est is not None:
             segs3, _ = segment_events(cfg, rec.events, opts, wheel=est)
@@ -72,11 +80,13 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
     ref_cr = cr if wheel_mode == "chain" and len(learned_in) == 1 and len(motored) == 1 else None
     if wheel_mode == "chain" and wheel.get("learned") and ref_cr is None:
         wheel["contamination_model"] = f"off: the wheel was learned in {len(learned_in)} motored phases"
+    report("the diagnosis' base fit", 0.2)
     res = diagnose_segments(cfg, fired, crank[0] if crank else None,
                             max(motored, key=lambda s: len(s.blocks)) if motored else None, wheel_mode=wheel_mode,
                             wheel_learned=bool(wheel.get("learned")) if wheel_mode == "chain" else True,
                             wheel_reference_cr=ref_cr,
-                            wheel_free_orders=_free_orders(wheel) if wheel_mode == "chain" else ())
+                            wheel_free_orders=_free_orders(wheel) if wheel_mode == "chain" else (),
+                            progress=lambda stage, frac: report(stage, 0.2 + 0.75 * frac))
     if segs_raw is not None and est is not None:
         learned_wheel_finding(cfg, res, est, segs_raw[segs.index(fired)])
     res["wheel"] = wheel
