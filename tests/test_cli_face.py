@@ -38,10 +38,11 @@ def test_identify_text_has_the_wheel_and_the_load_torque_in_words(capsys):
 
 
 def test_diagnose_reports_progress_on_stderr(tmp_path, capsys):
-    """``monitor diagnose`` takes 15-60 s: it says where it is (every candidate), on stderr."""
+    """``monitor diagnose`` takes 15-60 s: it says where it is (every candidate), on stderr; the
+    findings' parameters print with their units."""
     if not REC.exists():
         pytest.skip(f"{REC} not in this checkout")
-    assert main(["diagnose", str(REC), "--json"]) == 0
+    assert main(["diagnose", str(REC)]) == 0
     cap = capsys.readouterr()
     lines = [line for line in cap.err.splitlines() if line.strip().startswith("[")]
     assert any("signal chain" in line for line in lines)
@@ -49,4 +50,8 @@ def test_diagnose_reports_progress_on_stderr(tmp_path, capsys):
     assert len(cands) >= 5 and "(1/" in cands[0]
     fracs = [float(line.split("%")[0].strip().lstrip("[")) for line in lines]
     assert fracs == sorted(fracs) and fracs[-1] < 100.0
-    assert cap.out.strip().startswith("{")  # the JSON alone on stdout
+    # the findings' parameters in words with units, not Python dicts
+    params = [line for line in cap.out.splitlines() if line.startswith("parameters")]
+    assert params and all("{" not in line for line in params)
+    assert any("mfb50" in line and "deg ATDC" in line for line in params)
+    assert not any(line.strip().startswith("[") for line in cap.out.splitlines())  # progress is not on stdout

@@ -68,8 +68,26 @@ def run(args: argparse.Namespace) -> int:
     if out["findings"]:
         f = out["findings"][0]
         print(f"\nevidence: {f['evidence']}")
-        print(f"parameters before: {f['parameters_before']}")
-        print(f"parameters after:  {f['parameters_after']}")
+        print(f"parameters before: {params_text(f['parameters_before'])}")
+        print(f"parameters after:  {params_text(f['parameters_after'])}")
     for p in out.get("plots", []):
         print(f"plot: {p}")
     return 0
+
+
+#: unit suffixes of the parameter names, longest first: (suffix, unit shown)
+_UNITS = (("_deg_atdc", "deg ATDC"), ("_rad_s", "rad/s"), ("_nm", "N m"), ("_hz", "Hz"), ("_deg", "deg"),
+          ("_pa", "Pa"), ("_rel", "(relative)"))
+
+
+def params_text(params: dict) -> str:
+    """A finding's parameters as 'name value unit' pairs (the unit read from the name's suffix)."""
+    parts = []
+    for name, v in params.items():
+        unit = next((u for suf, u in _UNITS if name.endswith(suf)), "")
+        label = name[: -len(next(suf for suf, u in _UNITS if u == unit))] if unit else name
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            parts.append(f"{label.replace('_', ' ')} {v:.4g}{' ' + unit if unit else ''}")
+        else:
+            parts.append(f"{label.replace('_', ' ')} {v}")
+    return ", ".join(parts)
