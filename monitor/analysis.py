@@ -150,7 +150,31 @@ class AnalysisResult:
     wall_time_s: float
 
     def to_json(self) -> dict:
+        """Everything, the traces included (``_omega_meas``/``_omega_sim`` per fired segment)."""
         return dict(self.__dict__)
+
+    def to_dict(self) -> dict:
+        """The result as JSON-able data without the traces (what ``monitor identify --json`` prints
+        but the summary)."""
+        d = dict(self.__dict__)
+        d["fired"] = [{k: v for k, v in f.items() if not k.startswith("_")} for f in self.fired]
+        return d
+
+    def cylinder_rows(self) -> list[dict]:
+        """One flat row per fired segment and cylinder of the speed fit: the segment's speed and
+        cycles, the compression ratio, each parameter with its standard error, IMEP and the burn
+        angles (``pyarrow.Table.from_pylist(rows)`` or ``pandas.DataFrame(rows)`` make a table)."""
+        rows = []
+        for i, f in enumerate(self.fired):
+            sp = f.get("speed")
+            if not sp:
+                continue
+            base = {"segment": i, "speed_rpm": sp["mean_speed_rpm"], "cycles": f["cycles_identified"],
+                    "compression_ratio": self.compression_ratio, "residual_rms_rad_s": sp["residual_rms_rad_s"],
+                    "load_torque_model": f.get("load_torque", {}).get("model")}
+            for c in sp["cylinders"]:
+                rows.append(base | {k: v for k, v in c.items() if isinstance(v, (int, float, bool, str)) or v is None})
+        return rows
 
 
 def _ripple_for(cfg: EngineConfig, seg: Segment, cr: float) -> np.ndarray | None:
