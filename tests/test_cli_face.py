@@ -55,3 +55,14 @@ def test_diagnose_reports_progress_on_stderr(tmp_path, capsys):
     assert params and all("{" not in line for line in params)
     assert any("mfb50" in line and "deg ATDC" in line for line in params)
     assert not any(line.strip().startswith("[") for line in cap.out.splitlines())  # progress is not on stdout
+
+
+def test_bench_json(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "b.mcap"
+    assert main(["bench", "--out", str(out), "--seconds", "0.3", "--cranking-rpm", "0", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["out"] == str(out) and out.exists()
+    assert d["edges"] > 0 and d["operating_points"] >= 1 and d["cycles"] >= 1
+    assert d["engine"] and d["seed"] == 0 and "tooth_error_deg" in d["effects"]  # the default production wheel

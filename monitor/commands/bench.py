@@ -13,12 +13,12 @@ of timer jitter and 3 % cycle-to-cycle variation of the form factor (``--ideal``
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
 
 from . import FlagError, check_output_file, number
-
 
 #: the wheel of a default bench recording: a normal production wheel
 DEFAULT_WHEEL = {"tooth_error_deg": 0.03, "runout": 7.0e-4}
@@ -87,6 +87,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pressure", action="store_true", help="also write /cylinder/<k>/pressure per cycle")
     p.add_argument("--no-truth-omega", action="store_true", help="do not write the per-cycle true speed")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object: what was written or published, the session and its effects")
     p.add_argument("--can-interface", help="publish the edges live on this python-can interface (e.g. socketcan)")
     p.add_argument("--can-channel", help="python-can channel for --can-interface (e.g. vcan0)")
     p.add_argument("--time-scale", type=number(0.0, 1e6), default=1.0,
@@ -193,7 +195,9 @@ def run(args: argparse.Namespace) -> int:
             finally:
                 bus.shutdown()
             prog.done()
-            print(f"published {frames} CrankEdge frames on {args.can_interface}:{args.can_channel}")
+            summary = {"published_frames": int(frames), "can": f"{args.can_interface}:{args.can_channel}"}
+            if not args.json:
+                print(f"published {frames} CrankEdge frames on {args.can_interface}:{args.can_channel}")
         else:
             target = args.out
             tmp = _partial_path(target) if os.path.lexists(target) else None  # --overwrite: the old file stays
@@ -206,10 +210,19 @@ def run(args: argparse.Namespace) -> int:
                 if tmp and os.path.lexists(tmp):
                     os.unlink(tmp)
             prog.done()
-            print(f"wrote {args.out}: {bench.total_cycles} cycles, {counts['edges']} edges, "
-                  f"{counts['operating_points']} operating points, {counts['pressure_cycles']} pressure cycles, "
-                  f"{counts['truth']} truth messages ({time.perf_counter() - t0:.1f} s)")
+            summary = {"out": str(args.out), **{k: int(v) for k, v in counts.items()}}
+            if not args.json:
+                print(f"wrote {args.out}: {bench.total_cycles} cycles, {counts['edges']} edges, "
+                      f"{counts['operating_points']} operating points, {counts['pressure_cycles']} pressure cycles, "
+                      f"{counts['truth']} truth messages ({time.perf_counter() - t0:.1f} s)")
     except BaseException:
         prog.done()
         raise
+    if args.json:
+        summary |= {"cycles": int(bench.total_cycles), "engine": cfg.engine.name, "seed": int(args.seed),
+                    "effects": effects.as_dict(), "speed_rpm": speeds, "load_bar": loads,
+                    "cranking_rpm": args.cranking_rpm, "motored_rpm": args.motored_rpm,
+                    "wall_time_s": time.perf_counter() - t0}
+        json.dump(summary, sys.stdout, allow_nan=False)
+        sys.stdout.write("\n")
     return 0
