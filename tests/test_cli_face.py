@@ -66,3 +66,15 @@ def test_bench_json(tmp_path, capsys):
     assert d["out"] == str(out) and out.exists()
     assert d["edges"] > 0 and d["operating_points"] >= 1 and d["cycles"] >= 1
     assert d["engine"] and d["seed"] == 0 and "tooth_error_deg" in d["effects"]  # the default production wheel
+
+
+def test_replay_json(tmp_path, capsys):
+    import json
+
+    if not REC.exists():
+        pytest.skip(f"{REC} not in this checkout")
+    assert main(["replay", str(REC), "--headless", "--log", str(tmp_path / "log"), "--no-progress", "--json",
+                 "--diagnose-every", "0"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["results"]["ok"] >= 1 and d["recording"] == str(REC)
+    assert d["table"] and {"cylinder", "blocks_ok"} <= set(d["table"][0]) and any(k.startswith("form_factor") for k in d["table"][0])

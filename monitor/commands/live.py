@@ -157,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
         "interrupted_by": interrupt_name(interrupted) if interrupted else None,
         "session_wall_s": time.monotonic() - t0, "source": {k: getattr(source.stats, k) for k in vars(source.stats)},
         "recorded_frames": rec.frames if rec else None})
-    report(node, summary)
+    report(node, summary, as_json=args.json)
     write_summary_json(args.summary_json, summary)
     # the exit-code convention of every command (docs/bad-input.md): interrupted is 130 (Ctrl-C,
     # SIGINT), 143 (SIGTERM), 129 (SIGHUP), even though the session was closed cleanly

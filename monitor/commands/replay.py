@@ -45,6 +45,8 @@ def add_output_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite-log", action="store_true", help="replace an existing log in --log DIR")
     p.add_argument("--speed-trace", action="store_true", help="also log the raw per-tooth speed (batched)")
     p.add_argument("--summary-json", metavar="FILE", help="write the run summary (counters, latencies) as JSON")
+    p.add_argument("--json", action="store_true", help="print the run summary and the per-cylinder table as one "
+                   "JSON object on stdout instead of the text")
 
 
 def add_node_arguments(p: argparse.ArgumentParser) -> None:
@@ -126,11 +128,18 @@ def _fmt(v, digits=3) -> str:
     return f"{v:.{digits}g}" if isinstance(v, float) else str(v)
 
 
-def report(node, summary: dict, out=None) -> None:
-    """The end-of-run text: counters, timing and the per-cylinder table."""
+def report(node, summary: dict, out=None, as_json: bool = False) -> None:
+    """The end-of-run text: counters, timing and the per-cylinder table (``as_json``: the
+    summary with the table as one JSON object)."""
     from monitor.node import format_table
 
     out = out or sys.stdout
+    if as_json:
+        from monitor.sinks.headless import to_jsonable
+
+        json.dump(to_jsonable(dict(summary, table=node.table())), out, allow_nan=False)
+        out.write("\n")
+        return
     r = summary["results"]
     lat = summary["latency"]
     print(f"engine      {summary['engine']}", file=out)
@@ -272,7 +281,7 @@ def run(args: argparse.Namespace) -> int:
     summary = node.close(drain=interrupted is None, summary_extra=extra)
     if interrupted is not None:
         print(f"replay interrupted ({interrupt_name(interrupted)}): queued blocks were skipped", file=sys.stderr)
-    report(node, summary)
+    report(node, summary, as_json=args.json)
     write_summary_json(args.summary_json, summary)
     if interrupted is not None:
         return interrupt_exit_code(interrupted)
