@@ -24,7 +24,7 @@ PHYSICS_MODULES = {
 }
 #: Modules that need Parameters/Returns but no References (no physics formula in them).
 PLAIN_MODULES = {
-    "monitor/engine/__init__.py", "monitor/engine/config.py",
+    "monitor/engine/__init__.py", "monitor/engine/config.py", "monitor/engine/filedoc.py",
     "monitor/dynamics/__init__.py", "monitor/dynamics/plot.py",
 }
 
@@ -34,6 +34,8 @@ NO_PARAMETERS = {
     "monitor/engine/thermo.py::load_nasa9": "takes no arguments (the shipped NASA-9 data)",
     "monitor/engine/thermo.py::air_molar_mass_kg_mol": "takes no arguments (standard dry air)",
     "monitor/engine/equilibrium.py::burned_species_set": "takes no arguments (the fixed product species)",
+    "monitor/engine/filedoc.py::engine_file_markdown": "takes no arguments (the page of the code's tables)",
+    "monitor/engine/filedoc.py::main": "takes no arguments (prints the page)",
 }
 #: Functions without a Returns section, each with the reason (checked: they return no value).
 NO_RETURNS: dict[str, str] = {}
