@@ -260,7 +260,7 @@ class NothingIdentifiable(MonitorError):
 CAM_FAULT_FRACTION = 0.5
 
 
-def data_quality(rec, chain: SignalChain) -> dict:
+def data_quality(rec, chain: SignalChain, engine: EngineConfig | None = None) -> dict:
     """What a command's result must say about its input: the reader's problems (lost or
     corrupt chunks, truncation, skipped messages, a defaulted engine configuration) and the
     signal chain's repairs (lost edges, sync losses, dropped cycles), with a dead or stuck
@@ -272,8 +272,11 @@ def data_quality(rec, chain: SignalChain) -> dict:
         findings.append("the recording is truncated (cut off without its summary)")
     if getattr(rec, "skipped_messages", 0):
         findings.append(f"{rec.skipped_messages} messages could not be read and were skipped")
-    if not rec.engine_from_recording:
-        findings.append("no /engine/config in the recording: the default engine was used")
+    if engine is not None:
+        findings.append(f"engine given ({engine.engine.name}, {engine.source}): the recording's "
+                        + ("own /engine/config is not used" if rec.engine_from_recording else "has no /engine/config"))
+    elif not rec.engine_from_recording:
+        findings.append("no /engine/config in the recording: the default engine was used (--engine gives one)")
     losses = sum(isinstance(e, DataLoss) for e in getattr(rec, "events", ()))
     if losses:
         findings.append(f"operating_point_inferred: messages were lost at {losses} place(s); the operating point of "
@@ -412,12 +415,15 @@ def complete_wheel_from_pressure(cfg: EngineConfig, events, est, info: dict, seg
 
 
 def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: bool = True,
-                      fit_blocks: bool = False, progress=None, cycles_per_block: int = 20) -> AnalysisResult:
+                      fit_blocks: bool = False, progress=None, cycles_per_block: int = 20,
+                      engine: EngineConfig | None = None) -> AnalysisResult:
     """Identify compression ratio (from cranking) and per-cylinder combustion parameters.
 
     ``cycles_per_block``: cycles averaged per block; a phase shorter than a block is one
     short block down to ``MIN_BLOCK_CYCLES``. Raises ``NothingIdentifiable`` when neither a
-    cranking phase (compression ratio) nor a steady fired phase (combustion) has a block."""
+    cranking phase (compression ratio) nor a steady fired phase (combustion) has a block.
+    ``engine``: the engine to use instead of the recording's own (``/engine/config``; the
+    shipped default when the recording has none); a data-quality finding says so."""
     from replay.reader import read_recording
 
     from .identify.cranking import cycle_mean_speed_rpm, fit_compression_ratio
@@ -427,11 +433,11 @@ def analyze_recording(path: str | Path, *, source: str = "speed", learn_wheel: b
         raise AnalysisError(f"source must be one of {SOURCES}, got {source!r}")
     t0 = time.perf_counter()
     rec = read_recording(path)
-    cfg = rec.engine
+    cfg = engine if engine is not None else rec.engine
     problems = [f"{p.kind}: {p.message}" if hasattr(p, "kind") else str(p) for p in rec.problems]
     sig = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
     segs, chain = segment_events(cfg, rec.events, sig)
-    quality = data_quality(rec, chain)
+    quality = data_quality(rec, chain, engine)
     problems = problems + [f for f in quality["findings"] if f not in problems and not f.startswith(
         ("error ", "warning ", "info ", "operating_point_inferred"))]  # the last per segment, below
     if progress:

@@ -78,3 +78,21 @@ def test_replay_json(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert d["results"]["ok"] >= 1 and d["recording"] == str(REC)
     assert d["table"] and {"cylinder", "blocks_ok"} <= set(d["table"][0]) and any(k.startswith("form_factor") for k in d["table"][0])
+
+
+def test_identify_engine_overrides_the_recordings(tmp_path, capsys):
+    import json
+
+    if not REC.exists():
+        pytest.skip(f"{REC} not in this checkout")
+    src = pathlib.Path(__file__).resolve().parents[1] / "monitor" / "engine" / "data" / "m202.toml"
+    text = src.read_text(encoding="utf-8").replace('name = "DMB M202PB13"', 'name = "my engine"', 1)
+    assert "my engine" in text
+    eng = tmp_path / "mine.toml"
+    eng.write_text(text, encoding="utf-8")
+    assert main(["identify", str(REC), "--json", "--engine", str(eng)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["engine"] == "my engine"
+    assert any(p.startswith("engine given (my engine") for p in d["problems"])
+    assert main(["identify", str(REC), "--engine", str(tmp_path / "missing.toml")]) == 2
+    assert "missing.toml" in capsys.readouterr().err

@@ -10,6 +10,8 @@ from . import number, prepare_plots_dir
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording")
+    p.add_argument("--engine", metavar="FILE.toml", help="engine file to use instead of the recording's own "
+                   "/engine/config (docs/engine-file.md)")
     p.add_argument("--json", action="store_true", help="one JSON object: findings and verdict")
     p.add_argument("--plots", metavar="DIR", help="residual before/after (angle domain and order spectrum)")
     p.add_argument("--cycles-per-block", type=number(2, 1000, integer=True), default=10, metavar="N",
@@ -20,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from monitor.engine.config import load_engine
     from monitor.analysis import NothingIdentifiable
     from monitor.diagnose.run import diagnose_recording, public_json
 
@@ -29,7 +32,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         res = diagnose_recording(args.recording, cycles_per_block=args.cycles_per_block, plots_dir=args.plots,
-                                 wheel_mode=args.wheel_mode, progress=progress)
+                                 wheel_mode=args.wheel_mode, progress=progress,
+                                 engine=load_engine(args.engine) if args.engine else None)
     except NothingIdentifiable as exc:
         print(f"monitor diagnose: {exc}", file=sys.stderr)
         return 1

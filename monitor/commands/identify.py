@@ -11,6 +11,8 @@ import sys
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", help="MCAP recording (profile crank-monitor/1)")
+    p.add_argument("--engine", metavar="FILE.toml", help="engine file to use instead of the recording's own "
+                   "/engine/config (docs/engine-file.md)")
     p.add_argument("--source", choices=("speed", "pressure", "both"), default="speed",
                    help="identify from the crank speed (default), the pressure channel, or both")
     p.add_argument("--no-wheel-learning", action="store_true", help="do not learn tooth/run-out errors")
@@ -31,6 +33,7 @@ def _block_cycles(text: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from monitor.engine.config import load_engine
     from monitor.analysis import analyze_recording
     from monitor.results import summary_json
 
@@ -42,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         res = analyze_recording(args.recording, source=args.source, learn_wheel=not args.no_wheel_learning,
-                                progress=progress, cycles_per_block=args.cycles_per_block)
+                                progress=progress, cycles_per_block=args.cycles_per_block,
+                                engine=load_engine(args.engine) if args.engine else None)
     except NothingIdentifiable as exc:
         print(f"monitor identify: {exc}", file=sys.stderr)
         return 1

@@ -20,10 +20,10 @@ def _pick_fired(segs, quality: dict | None = None):
 
 
 def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_dir: str | Path | None = None,
-                       wheel_mode: str = "chain", progress=None) -> dict:
+                       wheel_mode: str = "chain", progress=None, engine=None) -> dict:
     """``{"findings": [...], "verdict": str, ...}`` for one recording (the documented JSON).
     ``progress(stage, fraction)``: called as the work goes on (the signal chain, the wheel, each
-    candidate of the diagnosis)."""
+    candidate of the diagnosis). ``engine``: the engine to use instead of the recording's own."""
     def report(stage: str, frac: float) -> None:
         if progress is not None:
             progress(stage, frac)
@@ -35,10 +35,10 @@ def diagnose_recording(path: str | Path, *, cycles_per_block: int = 10, plots_di
 
     t0 = time.perf_counter()
     rec = read_recording(path)
-    cfg = rec.engine
+    cfg = engine if engine is not None else rec.engine
     opts = SignalOptions(cycles_per_block=cycles_per_block, pitch_learning="off")
     segs, chain0 = segment_events(cfg, rec.events, opts)
-    quality = data_quality(rec, chain0)
+    quality = data_quality(rec, chain0, engine)
     report("signal chain", 0.05)
     wheel = {"mode": wheel_mode}
     cr = None
