@@ -8,6 +8,7 @@ import argparse
 import math
 import os
 import signal
+import sys
 
 from ..errors import MonitorError
 
@@ -110,3 +111,12 @@ def prepare_plots_dir(value: str | None, flag: str = "--plots") -> None:
         os.makedirs(d, exist_ok=True)
     except OSError as exc:
         raise FlagError(f"{flag} {value}: cannot be created ({exc.strerror or exc})") from None
+
+
+def stage_progress(enabled: bool = True):
+    """A ``progress(stage, fraction)`` callback that writes ``[ 40.0 %] stage`` lines to stderr;
+    None when not ``enabled`` (the long-running functions then report nothing)."""
+    def progress(stage: str, frac: float) -> None:
+        print(f"  [{frac * 100:5.1f} %] {stage}", file=sys.stderr, flush=True)
+
+    return progress if enabled else None

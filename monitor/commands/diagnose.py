@@ -5,7 +5,7 @@ import argparse
 import json
 import sys
 
-from . import number, prepare_plots_dir
+from . import number, prepare_plots_dir, stage_progress
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,12 +27,9 @@ def run(args: argparse.Namespace) -> int:
     from monitor.diagnose.run import diagnose_recording, public_json
 
     prepare_plots_dir(args.plots)  # before the work: a diagnosis must not end on a bad plot path
-    def progress(stage, frac):
-        print(f"  [{frac * 100:5.1f} %] {stage}", file=sys.stderr, flush=True)
-
     try:
         res = diagnose_recording(args.recording, cycles_per_block=args.cycles_per_block, plots_dir=args.plots,
-                                 wheel_mode=args.wheel_mode, progress=progress,
+                                 wheel_mode=args.wheel_mode, progress=stage_progress(),
                                  engine=load_engine(args.engine) if args.engine else None)
     except NothingIdentifiable as exc:
         print(f"monitor diagnose: {exc}", file=sys.stderr)

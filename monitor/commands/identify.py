@@ -7,6 +7,7 @@ import json
 import math
 import sys
 
+from . import stage_progress
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -37,15 +38,11 @@ def run(args: argparse.Namespace) -> int:
     from monitor.analysis import analyze_recording
     from monitor.results import summary_json
 
-    def progress(stage, frac):
-        if not args.json:
-            print(f"  [{frac * 100:5.1f} %] {stage}", file=sys.stderr, flush=True)
-
     from monitor.analysis import NothingIdentifiable
 
     try:
         res = analyze_recording(args.recording, source=args.source, learn_wheel=not args.no_wheel_learning,
-                                progress=progress, cycles_per_block=args.cycles_per_block,
+                                progress=stage_progress(not args.json), cycles_per_block=args.cycles_per_block,
                                 engine=load_engine(args.engine) if args.engine else None)
     except NothingIdentifiable as exc:
         print(f"monitor identify: {exc}", file=sys.stderr)
