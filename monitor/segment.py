@@ -20,6 +20,7 @@ import numpy as np
 
 from .engine.config import EngineConfig
 from .errors import MonitorError
+from .identify.speed import SpeedFitOptions, fit_speed
 from .signal.chain import AveragedCycle
 from .signal.oplabel import ModeInference, infer_mode
 from .signal.smoothing import periodic_smoothing_spline
@@ -433,8 +434,6 @@ def fit_fired(cfg: EngineConfig, omega_rad_s: np.ndarray, inputs, measurement, *
     the wheel orders left unlearned (``unlearned_wheel_orders``: learned while firing) in
     the standard errors. ``options``: :class:`~monitor.identify.speed.SpeedFitOptions`;
     ``start``, ``model``, ``jacobian``: warm starts (see ``fit_speed``)."""
-    from .identify.speed import SpeedFitOptions, fit_speed
-
     o = options or SpeedFitOptions()
     if unlearned_wheel_orders:
         o = replace(o, unlearned_wheel_orders=tuple(int(q) for q in unlearned_wheel_orders))

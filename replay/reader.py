@@ -98,6 +98,7 @@ class RecordingReader(SourceBase):
         self._last_log_time: int | None = None
         self._first_log_time: int | None = None
         self._started = False
+        self._iterator: Iterator[Event] | None = None  # the iteration, for close()
 
     # ---- progress
     def progress(self) -> Progress:
@@ -133,9 +134,8 @@ class RecordingReader(SourceBase):
 
     def close(self) -> None:
         """Close the file of an iteration not run to its end (the Source protocol)."""
-        it = getattr(self, "_iterator", None)
-        if it is not None:
-            it.close()
+        if self._iterator is not None:
+            self._iterator.close()
 
     def _events(self) -> Iterator[Event]:
         out: list[Event] = []  # problems raised by the scanner land here and are yielded in order

@@ -39,25 +39,28 @@ def _comments(src: str) -> dict[int, str]:
     return out
 
 
-def _field_notes(cls: type) -> dict[str, str]:
-    """Per field: the comment lines right above it and the comment at its end, joined."""
+def _field_notes() -> dict[str, dict[str, str]]:
+    """Per table class, per field: the comment lines right above it and the comment at its
+    end, joined (config.py's source parsed once)."""
     src = inspect.getsource(C)
-    tree = ast.parse(src)
     lines = src.splitlines()
     comments = _comments(src)
-    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls.__name__)
-    notes = {}
-    for stmt in node.body:
-        if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name):
-            above: list[str] = []
-            ln = stmt.lineno - 1
-            while ln >= 1 and lines[ln - 1].strip().startswith("#"):
-                above.insert(0, comments.get(ln, ""))
-                ln -= 1
-            end = stmt.end_lineno or stmt.lineno
-            inline = [comments[ln] for ln in range(stmt.lineno, end + 1) if ln in comments]
-            notes[stmt.target.id] = " ".join(t for t in above + inline if t)
-    return notes
+    out: dict[str, dict[str, str]] = {}
+    for node in ast.parse(src).body:
+        if not isinstance(node, ast.ClassDef):
+            continue
+        notes = out.setdefault(node.name, {})
+        for stmt in node.body:
+            if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name):
+                above: list[str] = []
+                ln = stmt.lineno - 1
+                while ln >= 1 and lines[ln - 1].strip().startswith("#"):
+                    above.insert(0, comments.get(ln, ""))
+                    ln -= 1
+                end = stmt.end_lineno or stmt.lineno
+                inline = [comments[ln] for ln in range(stmt.lineno, end + 1) if ln in comments]
+                notes[stmt.target.id] = " ".join(t for t in above + inline if t)
+    return out
 
 
 def _fmt(v) -> str:
@@ -79,12 +82,13 @@ def engine_file_markdown() -> str:
         The page: one table per engine-file table, one row per key.
     """
     ref = C.load_engine()
+    all_notes = _field_notes()
     out = [_HEADER]
     for tname, cls in C._TABLES.items():
         doc = inspect.getdoc(cls) or ""
         out.append(f"\n## `[{tname}]`\n\n{doc}\n")
         out.append("| key | type | default | reference engine | bound | note |\n|---|---|---|---|---|---|")
-        notes = _field_notes(cls)
+        notes = all_notes.get(cls.__name__, {})
         table_ref = getattr(ref, tname)
         for f in dataclasses.fields(cls):
             if f.default is not dataclasses.MISSING:
